@@ -1,0 +1,292 @@
+"""`evaluate`: the one judge of every method's plan.
+
+`evaluate(scenario, plan, scheme)` rolls the plan through the slot model of `model.transition`
+and reports the cost, its energy and delay, the unfinished data, the UAV's energy and, for every
+constraint of P1, how many slots break it and by how much at worst.
+
+How a plan is rolled out. `slot_flows` needs only to know which users still hold data; given
+that, all N slots are computed in one vectorised call. Which users hold data follows from the
+flows, so the rollout iterates: guess every user active in every slot, compute the flows, carry
+the remaining data through the slots with the model's own recursion, and repeat with the activity
+found until it no longer changes. Each pass makes at least one more slot right (the slots before
+the first wrong guess are computed exactly, so the next pass's guess is right one slot further), so
+it ends within N + 1 passes; in practice there is one more pass than users finishing at distinct
+times. The fixed point is the plan's sequential rollout, slot by slot the same numbers as
+`slot_transition` gives an environment.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from model.computing import remaining_bits, uav_energy_left_j
+from model.cost import average_cost
+from model.plan import Plan
+from model.transition import (
+    SlotFlows,
+    check_scheme,
+    layout,
+    slot_flows,
+    uav_energy_overrun_j,
+)
+
+__all__ = [
+    "VIOLATION_KINDS",
+    "ConstraintReport",
+    "Evaluation",
+    "Rollout",
+    "evaluate",
+    "rollout",
+    "summarize",
+]
+
+# Every constraint `evaluate` reports, with the unit of its worst violation.
+VIOLATION_KINDS = {
+    "speed": "m/s",
+    "altitude": "m",
+    "collision": "m",
+    "secrecy": "bit/s",
+    "uav_cpu": "Hz",
+    "uav_energy": "J",
+    "power": "W",
+    "frequency": "Hz",
+}
+
+
+class Rollout(NamedTuple):
+    """A plan rolled out slot by slot: the flows of each slot and the state carried between."""
+
+    plan: Plan
+    flows: SlotFlows  # every field with a leading slot axis of length N
+    remaining_bits: np.ndarray  # (N+1, K) L_k(n) at the start of each slot, and at the end
+    uav_energy_left_j: np.ndarray  # (N+1,) E_S(n) - E_S^min
+    uav_energy_overrun_j: np.ndarray  # (N,) energy used beyond the budget after each slot
+    passes: int  # passes of the fixed point (see the module docstring)
+
+
+def rollout(scenario, plan: Plan, scheme: str = "noma") -> Rollout:
+    """Roll a plan through the slot model (see the module docstring for how).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    plan : Plan
+        Checked against the scenario's K and q_S(0) first.
+    scheme : {"noma", "tdma"}
+    """
+    check_scheme(scheme)
+    plan.check_fits(scenario)
+    layout_ = layout(scenario)
+    n, k = plan.num_slots, plan.num_users
+    start, end = plan.positions_m[:-1], plan.positions_m[1:]
+    active = np.ones((n, k), dtype=bool)
+    passes = 0
+    while True:
+        passes += 1
+        flows = slot_flows(
+            scenario,
+            layout_,
+            start,
+            end,
+            plan.tx_power_w,
+            plan.cpu_hz,
+            plan.uav_serving,
+            active,
+            scheme=scheme,
+        )
+        remaining, energy_left = _carry(scenario, flows)
+        found = remaining[:-1] > 0.0
+        if np.array_equal(found, active) or passes > n:
+            break
+        active = found
+    return Rollout(
+        plan, flows, remaining, energy_left, uav_energy_overrun_j(energy_left[1:]), passes
+    )
+
+
+def _carry(scenario, flows: SlotFlows):
+    """The recursion of `model.transition.advance`, slot after slot, over the whole plan."""
+    n, k = flows.local_bits.shape
+    remaining = np.empty((n + 1, k))
+    energy_left = np.empty(n + 1)
+    remaining[0] = scenario.task_bits
+    energy_left[0] = scenario.uav_energy_budget_j
+    left = remaining[0]
+    energy = energy_left[0]
+    for slot in range(n):
+        left = remaining_bits(left, flows.local_bits[slot], flows.offloaded_bits[slot])
+        energy = uav_energy_left_j(
+            energy, flows.flight_energy_j[slot], flows.uav_computing_energy_j[slot]
+        )
+        remaining[slot + 1] = left
+        energy_left[slot + 1] = energy
+    return remaining, energy_left
+
+
+@dataclass(frozen=True)
+class ConstraintReport:
+    """How one constraint fared over a plan."""
+
+    slots: int  # slots in which it is broken
+    worst: float  # the largest violation, in `unit` (0 if never broken)
+    unit: str
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """What `evaluate` reports about a plan."""
+
+    scheme: str
+    num_slots: int
+    cost: float  # U_c, eq. (AverCost)
+    energy_j: float  # E_c, the users' energy
+    delay_s: float  # T_c, the users' delay summed over users
+    unfinished_bits: float  # sum_k L_k(N); a plan is infeasible unless it is 0
+    uav_energy_j: float  # flight and computing energy the UAV used
+    uav_flight_energy_j: float
+    uav_computing_energy_j: float
+    user_energy_j: np.ndarray  # (K,)
+    user_delay_s: np.ndarray  # (K,)
+    user_unfinished_bits: np.ndarray  # (K,)
+    violations: dict[str, ConstraintReport]
+    trace: Rollout = field(repr=False)
+
+    @property
+    def feasible(self) -> bool:
+        """All data finished and no constraint broken in any slot."""
+        return self.unfinished_bits == 0.0 and all(
+            report.slots == 0 for report in self.violations.values()
+        )
+
+    @property
+    def violation_slots(self) -> int:
+        """Slots summed over every constraint kind."""
+        return sum(report.slots for report in self.violations.values())
+
+    def to_dict(self) -> dict:
+        """Plain numbers for JSON; `cost` at the top level."""
+        return {
+            "cost": self.cost,
+            "scheme": self.scheme,
+            "feasible": self.feasible,
+            "num_slots": self.num_slots,
+            "energy_j": self.energy_j,
+            "delay_s": self.delay_s,
+            "unfinished_bits": self.unfinished_bits,
+            "uav_energy_j": self.uav_energy_j,
+            "uav_flight_energy_j": self.uav_flight_energy_j,
+            "uav_computing_energy_j": self.uav_computing_energy_j,
+            "user_energy_j": self.user_energy_j.tolist(),
+            "user_delay_s": self.user_delay_s.tolist(),
+            "user_unfinished_bits": self.user_unfinished_bits.tolist(),
+            "violations": {
+                kind: {"slots": r.slots, "worst": r.worst, "unit": r.unit}
+                for kind, r in self.violations.items()
+            },
+        }
+
+    def per_slot(self) -> pd.DataFrame:
+        """One row per slot: position, rates, remaining data, energies, cost, violation flags."""
+        trace = self.trace
+        flows = trace.flows
+        n, k = flows.local_bits.shape
+        positions = trace.plan.positions_m
+        columns: dict[str, np.ndarray] = {
+            "slot": np.arange(n),
+            "x_m": positions[:-1, 0],
+            "y_m": positions[:-1, 1],
+            "z_m": positions[:-1, 2],
+            "uav_serving": trace.plan.uav_serving.astype(int),
+            "speed_mps": flows.speed_mps,
+        }
+        for user in range(k):
+            u = user + 1
+            columns[f"remaining_{u}_bits"] = trace.remaining_bits[:-1, user]
+            columns[f"active_{u}"] = flows.active[:, user].astype(int)
+            columns[f"rate_at_uav_{u}_bps"] = flows.rate_at_uav_bps[:, user]
+            columns[f"rate_at_eve_{u}_bps"] = flows.rate_at_eve_bps[:, user]
+            columns[f"secrecy_rate_{u}_bps"] = flows.secrecy_rate_bps[:, user]
+            columns[f"local_{u}_bits"] = flows.local_bits[:, user]
+            columns[f"offloaded_{u}_bits"] = flows.offloaded_bits[:, user]
+            columns[f"energy_{u}_j"] = flows.user_energy_j[:, user]
+        columns["uav_flight_energy_j"] = flows.flight_energy_j
+        columns["uav_computing_energy_j"] = flows.uav_computing_energy_j
+        columns["uav_energy_left_j"] = trace.uav_energy_left_j[1:]
+        columns["cost"] = flows.cost
+        for kind, amount in _violation_amounts(trace).items():
+            columns[f"violates_{kind}"] = (amount > 0.0).astype(int)
+        return pd.DataFrame(columns)
+
+
+def _violation_amounts(trace: Rollout) -> dict[str, np.ndarray]:
+    """Per slot, the largest violation of each kind (over users where it is per user)."""
+    v = trace.flows.violations
+    per_slot = {}
+    for kind in VIOLATION_KINDS:
+        amount = trace.uav_energy_overrun_j if kind == "uav_energy" else getattr(v, kind)
+        per_slot[kind] = amount.max(axis=-1) if amount.ndim == 2 else amount
+    return per_slot
+
+
+def summarize(scenario, trace: Rollout, scheme: str) -> Evaluation:
+    """The figures of a rolled-out plan (also what an environment reports for its episode).
+
+    Sums over slots use `math.fsum`, correctly rounded, so they do not depend on the order in
+    which the slots were added up: an environment summing as it goes gets the same numbers.
+    """
+    flows = trace.flows
+    n = flows.local_bits.shape[0]
+    user_energy = np.array([math.fsum(column) for column in flows.user_energy_j.T])
+    user_delay = scenario.slot_s * flows.active.sum(axis=0)
+    energy = math.fsum(user_energy)
+    delay = float(scenario.slot_s * flows.active.sum())
+    flight = math.fsum(flows.flight_energy_j)
+    computing = math.fsum(flows.uav_computing_energy_j)
+    violations = {}
+    for kind, amount in _violation_amounts(trace).items():
+        broken = amount > 0.0
+        violations[kind] = ConstraintReport(
+            slots=int(broken.sum()),
+            worst=float(amount.max()) if broken.any() else 0.0,
+            unit=VIOLATION_KINDS[kind],
+        )
+    unfinished = trace.remaining_bits[-1]
+    return Evaluation(
+        scheme=scheme,
+        num_slots=n,
+        cost=float(average_cost(energy, delay, scenario)),
+        energy_j=energy,
+        delay_s=delay,
+        unfinished_bits=math.fsum(unfinished),
+        uav_energy_j=float(scenario.uav_energy_budget_j - trace.uav_energy_left_j[-1]),
+        uav_flight_energy_j=flight,
+        uav_computing_energy_j=computing,
+        user_energy_j=user_energy,
+        user_delay_s=user_delay,
+        user_unfinished_bits=unfinished.copy(),
+        violations=violations,
+        trace=trace,
+    )
+
+
+def evaluate(scenario, plan: Plan, scheme: str = "noma") -> Evaluation:
+    """Judge a plan: cost, energy, delay, unfinished data, UAV energy and every violation.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    plan : Plan
+        Its K and start must be the scenario's.
+    scheme : {"noma", "tdma"}
+        NOMA at the UAV, or the TDMA benchmark.
+
+    Returns
+    -------
+    Evaluation
+    """
+    return summarize(scenario, rollout(scenario, plan, scheme), scheme)

@@ -1,0 +1,228 @@
+"""Rates at the UAV and at the eavesdropper, NOMA and TDMA, and the worst-case secrecy rate.
+
+Users transmit to the UAV S; the aerial eavesdropper E overhears them from an unknown position in
+its disk, jammed by the ground jammer J, whose noise S removes (Section II-A, footnote of step (a)).
+Arrays broadcast over leading axes; the users are the last axis.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from model.channel import ground_to_air_gain
+from model.geometry import disk_distance_bounds_m, horizontal_distance_m
+
+
+def sic_decoded_after(gain):
+    """Which users a receiver decodes after user k under SIC in descending order of gain.
+
+    eq. (lamdakl): lambda_{k,l} = 1 where L_{k,S} < L_{l,S}, i.e. U_l is weaker than U_k and is
+    still undecoded (interference) when U_k is decoded. Equal gains are ordered by index (the
+    lower index first) so that lambda_{k,l} + lambda_{l,k} = 1 holds for every pair.
+
+    Parameters
+    ----------
+    gain : array_like
+        Channel gains with the users in the last axis, shape (..., K). [1]
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean mask of shape (..., K, K): entry [k, l] is lambda_{k,l}.
+    """
+    g = np.asarray(gain, dtype=float)
+    g_k = g[..., :, None]
+    g_l = g[..., None, :]
+    return (g_l < g_k) | ((g_l == g_k) & _later_index(g.shape[-1]))
+
+
+@functools.cache
+def _later_index(num_users: int) -> np.ndarray:
+    """[k, l] is True where l > k: the tie-break of `sic_decoded_after`."""
+    return np.arange(num_users)[None, :] > np.arange(num_users)[:, None]
+
+
+def uav_sinr(gain_to_uav, tx_power_w, noise_w, *, noma: bool = True):
+    """SINR of each user's signal at the UAV.
+
+    NOMA: eq. (SNRkS) after step (a), the jammer's noise removed and U_k interfered only by the
+    users decoded after it (`sic_decoded_after`). TDMA: each user has its own share of the slot,
+    so no interference, the first term of eq. (tdmasc).
+
+    Parameters
+    ----------
+    gain_to_uav : array_like
+        Gains h_{k,S}, shape (..., K). [1]
+    tx_power_w : array_like
+        Transmit powers p_k, shape (..., K); zero for a silent user. [W]
+    noise_w : float
+        Noise power sigma_S^2. [W]
+    """
+    received = gain_to_uav * tx_power_w
+    if not noma:
+        return received / noise_w
+    weaker = sic_decoded_after(gain_to_uav)
+    interference = np.add.reduce(weaker * received[..., None, :], axis=-1)
+    return received / (interference + noise_w)
+
+
+def rate_bps(sinr, bandwidth_hz, time_share=1.0):
+    """Achievable rate B s log2(1 + SINR) over a share s of the slot (1/K for TDMA). [bit/s]
+
+    Computed as log1p(SINR) / ln 2, which keeps its accuracy at small SINR.
+    """
+    return np.log1p(sinr) * (bandwidth_hz * time_share / math.log(2.0))
+
+
+class EveChannels(NamedTuple):
+    """Worst-case channels of the eavesdropper over its disk; independent of the UAV and powers.
+
+    Attributes
+    ----------
+    user_gain_ub : (..., K) upper bound of h_{k,E}, from d_{k,E}^lb. [1]
+    user_gain_lb : (..., K) lower bound of h_{z,E}, from d_{z,E}^ub. [1]
+    jammer_gain_lb : (...,) lower bound of h_{J,E}, from d_{J,E}^ub. [1]
+    weaker_everywhere : (..., K, K) entry [k, z] is True where U_z is weaker than U_k at E for
+        every position of E in the disk.
+    """
+
+    user_gain_ub: np.ndarray
+    user_gain_lb: np.ndarray
+    jammer_gain_lb: np.ndarray
+    weaker_everywhere: np.ndarray
+
+
+def weaker_everywhere_in_disk(users_xy_m, centre_xy_m, radius_m):
+    """Pairs (k, z) where U_z is farther from E than U_k wherever E lies in its disk.
+
+    E flies at one altitude and the ground-to-air gain falls with horizontal distance, so
+    "weaker at E" means "farther from E". The points nearer to w_k than to w_z form the half-plane
+    (q - (w_k + w_z)/2) . (w_k - w_z) > 0; the whole disk lies in it when the centre's signed
+    distance to the bisector exceeds r_E. The paper's set K_k depends on E's unknown position;
+    counting U_z as interference for U_k only where it is weaker at every position keeps
+    R^ub_{k,E} an upper bound with E's SIC order included (MODEL.md).
+
+    Parameters
+    ----------
+    users_xy_m : array_like
+        (..., K, 2) user positions. [m]
+    centre_xy_m : array_like
+        (2,) centre of the disk. [m]
+    radius_m : float
+        Disk radius r_E. [m]
+
+    Returns
+    -------
+    numpy.ndarray
+        (..., K, K) boolean mask, False on the diagonal.
+    """
+    users = np.asarray(users_xy_m, dtype=float)
+    w_k = users[..., :, None, :]
+    w_z = users[..., None, :, :]
+    direction = w_k - w_z
+    midpoint = 0.5 * (w_k + w_z)
+    signed = np.sum((np.asarray(centre_xy_m) - midpoint) * direction, axis=-1)
+    separation = np.sqrt(np.sum(direction * direction, axis=-1))
+    return (separation > 0.0) & (signed > radius_m * separation)
+
+
+def eve_channels(scenario, users_xy_m=None) -> EveChannels:
+    """The eavesdropper's worst-case channels (Section II-A distance bounds).
+
+    h_{k,E}^ub, h_{J,E}^lb and h_{z,E}^lb are the gains at d_{k,E}^lb, d_{J,E}^ub and d_{z,E}^ub;
+    the lower horizontal bound is clipped at zero (see `disk_distance_bounds_m`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Jammer, disk and channel constants.
+    users_xy_m : array_like, optional
+        (..., K, 2) user positions; the scenario's layout by default.
+    """
+    users = scenario.users_xy if users_xy_m is None else np.asarray(users_xy_m, dtype=float)
+    z_e = scenario.eve_altitude_m
+    user_lb, user_ub = disk_distance_bounds_m(users, scenario.eve_centre, scenario.eve_radius_m)
+    _, jammer_ub = disk_distance_bounds_m(
+        scenario.jammer_xy, scenario.eve_centre, scenario.eve_radius_m
+    )
+    return EveChannels(
+        user_gain_ub=ground_to_air_gain(user_lb, z_e, scenario),
+        user_gain_lb=ground_to_air_gain(user_ub, z_e, scenario),
+        jammer_gain_lb=np.broadcast_to(
+            ground_to_air_gain(jammer_ub, z_e, scenario), users.shape[:-2]
+        ).copy(),
+        weaker_everywhere=weaker_everywhere_in_disk(
+            users, scenario.eve_centre, scenario.eve_radius_m
+        ),
+    )
+
+
+def eve_worst_case_sinr(eve: EveChannels, tx_power_w, jammer_power_w, noise_w, *, noma=True):
+    """Upper bound gamma^ub_{k,E} of the eavesdropper's SINR for each user.
+
+    Eq. of R^ub_{k,E} (Section II-A): signal at h^ub_{k,E}, jamming at h^lb_{J,E}, and, with NOMA,
+    interference only from users weaker than U_k at E wherever E is, at h^lb_{z,E}
+    (`weaker_everywhere_in_disk`). With TDMA there is no interference, the second term of
+    eq. (tdmasc).
+
+    Parameters
+    ----------
+    eve : EveChannels
+        The worst-case channels.
+    tx_power_w : array_like
+        (..., K) transmit powers; zero for a silent user. [W]
+    jammer_power_w : float
+        Jammer power P_J. [W]
+    noise_w : float
+        Noise power sigma_E^2. [W]
+    """
+    signal = eve.user_gain_ub * tx_power_w
+    floor = eve.jammer_gain_lb * jammer_power_w + noise_w
+    if not noma:
+        return signal / floor[..., None]
+    weak_received = eve.user_gain_lb * tx_power_w
+    # An elementwise product and a sum, not matmul: BLAS may order the sum differently for
+    # different batch shapes, and `evaluate` must reproduce an environment's slots to the bit.
+    interference = np.add.reduce(eve.weaker_everywhere * weak_received[..., None, :], axis=-1)
+    return signal / (floor[..., None] + interference)
+
+
+def eve_actual_sinr(scenario, eve_xy_m, tx_power_w, users_xy_m=None, *, noma=True):
+    """The eavesdropper's SINR for each user at a given position of E (to check the bound).
+
+    The SINR gamma_{k,E} of Section II-A: E decodes by SIC in descending order of its own gains
+    (the set K_k), suffers the jammer's noise, and the users weaker than U_k interfere (NOMA).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    eve_xy_m : array_like
+        (..., 2) horizontal position of E; its altitude is the scenario's z_E. [m]
+    tx_power_w : array_like
+        (..., K) transmit powers. [W]
+    users_xy_m : array_like, optional
+        (..., K, 2) user positions; the scenario's layout by default.
+    """
+    users = scenario.users_xy if users_xy_m is None else np.asarray(users_xy_m, dtype=float)
+    eve_xy = np.asarray(eve_xy_m, dtype=float)
+    z_e = scenario.eve_altitude_m
+    gain = ground_to_air_gain(horizontal_distance_m(users, eve_xy[..., None, :]), z_e, scenario)
+    jammer_gain = ground_to_air_gain(
+        horizontal_distance_m(scenario.jammer_xy, eve_xy), z_e, scenario
+    )
+    received = gain * tx_power_w
+    floor = jammer_gain * scenario.jammer_power_w + scenario.noise_at_eve_w
+    if not noma:
+        return received / floor[..., None]
+    weaker = sic_decoded_after(gain)
+    interference = np.add.reduce(weaker * received[..., None, :], axis=-1)
+    return received / (floor[..., None] + interference)
+
+
+def secrecy_rate_bps(rate_at_uav_bps, rate_at_eve_bps):
+    """Worst-case secrecy rate R^sec_k = [R_{k,S} - R^ub_{k,E}]^+. eq. (ratesec) [bit/s]"""
+    return np.maximum(rate_at_uav_bps - rate_at_eve_bps, 0.0)

@@ -1,0 +1,332 @@
+"""One slot of the system: the transition that the environment and `evaluate` both call.
+
+A slot n starts from a `SlotState` (UAV position q_S(n), remaining data L_k(n), UAV energy left)
+and a decision (where the UAV flies, each user's power and CPU frequency, whether the UAV is still
+on its mission). `slot_transition` returns the next state, every rate, bit and joule of the slot,
+its cost U_c(n) and how far each constraint of P1 is broken. Everything broadcasts over leading
+batch axes, so a batch of environments steps with one call.
+
+The slot is two steps, each its own function. `slot_flows` is what happens in the slot once it is
+known which users still hold data: it needs nothing else from the state, so `evaluate` runs it for
+all slots of a plan in one call. `advance` is the recursion: the remaining data and the UAV's
+energy carried into the next slot. `slot_transition` is the two in turn.
+
+The rules of MODEL.md are applied here and nowhere else:
+
+1. a user with no data left at the start of the slot is idle: it neither computes nor transmits;
+2. a transmission (p > 0) below R^sec_min is a secrecy violation, is not credited, and still
+   costs its energy and still interferes;
+3. the remaining data follows eq. (user data remain);
+4. an active user is charged for the whole slot as planned (so is the UAV's CPU);
+5. delay counts the slots a user starts with data.
+
+The UAV's mission. A plan says per slot whether the UAV is still serving. While it serves it flies
+from q_S(n) to q_S(n+1), receives and computes; once it has left (a plan's all-local baseline
+never starts) it costs no energy and is not held to the trajectory constraints, and nothing the
+users send is received. This is how a plan whose users finish locally is judged without charging
+a UAV that is not there; the environment and the optimiser keep the UAV serving throughout.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from model.channel import ground_to_air_gain
+from model.computing import (
+    local_bits,
+    local_energy_j,
+    offloaded_bits,
+    remaining_bits,
+    transmit_energy_j,
+    uav_computing_energy_j,
+    uav_cpu_hz,
+    uav_energy_left_j,
+)
+from model.cost import average_cost
+from model.geometry import distance_to_disk_m, horizontal_distance_m, speed_mps
+from model.propulsion import flight_energy_j, propulsion_power_w
+from model.rates import (
+    EveChannels,
+    eve_channels,
+    eve_worst_case_sinr,
+    rate_bps,
+    secrecy_rate_bps,
+    uav_sinr,
+)
+
+SCHEMES = ("noma", "tdma")
+
+# A constraint broken by less than this fraction of its bound is floating-point noise (a speed of
+# 20.000000000000004 m/s from v delta_t recomputed as a norm), not a decision. Bounds of zero stay
+# strict.
+FEASIBILITY_RTOL = 1e-9
+
+
+def check_scheme(scheme: str) -> str:
+    """The scheme name, or a ValueError naming the allowed ones."""
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme = {scheme!r} is not allowed; allowed: {', '.join(SCHEMES)}")
+    return scheme
+
+
+class Layout(NamedTuple):
+    """What follows from where the users are and nothing else: their positions and E's bounds.
+
+    Build it once per layout with `layout`; stack several with `stack_layouts` for a batch.
+    """
+
+    users_xy_m: np.ndarray  # (..., K, 2) [m]
+    eve: EveChannels
+
+
+def layout(scenario, users_xy_m=None) -> Layout:
+    """The layout of a scenario (or of other user positions in the same system)."""
+    users = scenario.users_xy if users_xy_m is None else np.asarray(users_xy_m, dtype=float)
+    return Layout(users, eve_channels(scenario, users))
+
+
+def stack_layouts(layouts) -> Layout:
+    """A batch of layouts with the same K along a new leading axis."""
+    layouts = list(layouts)
+    eves = [lay.eve for lay in layouts]
+    return Layout(
+        np.stack([lay.users_xy_m for lay in layouts]),
+        EveChannels(*(np.stack(parts) for parts in zip(*eves, strict=True))),
+    )
+
+
+class SlotState(NamedTuple):
+    """The system at the start of a slot."""
+
+    position_m: np.ndarray  # (..., 3) q_S(n) [m]
+    remaining_bits: np.ndarray  # (..., K) L_k(n) [bit]
+    uav_energy_left_j: np.ndarray  # (...,) E_S(n) - E_S^min [J]
+
+
+def initial_state(scenario, batch_shape=()) -> SlotState:
+    """q_S(0) = q_S^I, L_k(0) = L_k and the whole energy budget, for a batch of any shape."""
+    shape = tuple(batch_shape)
+    budget = np.full(shape, scenario.uav_energy_budget_j)
+    return SlotState(
+        np.broadcast_to(scenario.uav_start, (*shape, 3)).copy(),
+        np.full((*shape, scenario.num_users), scenario.task_bits),
+        budget[()],  # a numpy scalar for one environment: its arithmetic is the cheapest
+    )
+
+
+class SlotViolations(NamedTuple):
+    """How far each constraint of P1 is broken in a slot; zero where it holds.
+
+    Checked positions are the slot's end q_S(n+1) (q_S(0) is checked with the scenario), and the
+    trajectory terms are zero once the UAV has left. The UAV's energy budget is a property of the
+    state and is in `SlotOutcome.uav_energy_overrun_j`.
+    """
+
+    speed: np.ndarray  # (...,) v(n) above V_S^max, eq. (eq:1a) [m/s]
+    altitude: np.ndarray  # (...,) z_S(n+1) outside [Z_min, Z_max], eq. (eq:1d) [m]
+    collision: np.ndarray  # (...,) d_min minus the distance to the disk, eq. (eq:1b) [m]
+    secrecy: np.ndarray  # (..., K) R^sec_min minus R^sec_k of a transmission, eq. (ratesec) [bit/s]
+    uav_cpu: np.ndarray  # (...,) sum_k f_Sk above F_S^max, eq. (Lkoff) [Hz]
+    power: np.ndarray  # (..., K) p_k outside [0, P_k^max] for an active user, eq. (eq:1e) [W]
+    frequency: np.ndarray  # (..., K) f_k outside [0, F_k^max] for an active user, eq. (eq:1f) [Hz]
+
+
+class SlotFlows(NamedTuple):
+    """What happens in one slot, given which users start it with data."""
+
+    active: np.ndarray  # (..., K) T_k(n): the user starts the slot with data
+    transmitting: np.ndarray  # (..., K) active and p_k(n) > 0
+    rate_at_uav_bps: np.ndarray  # (..., K) R_{k,S}(n), zero once the UAV has left
+    rate_at_eve_bps: np.ndarray  # (..., K) R^ub_{k,E}(n)
+    secrecy_rate_bps: np.ndarray  # (..., K) R^sec_k(n)
+    local_bits: np.ndarray  # (..., K) L^loc_k(n)
+    offloaded_bits: np.ndarray  # (..., K) L^off_k(n), credited transmissions only
+    user_energy_j: np.ndarray  # (..., K) E^loc_k(n) + E^off_k(n)
+    speed_mps: np.ndarray  # (...,) v(n)
+    flight_energy_j: np.ndarray  # (...,) E_S^fly(n), zero once the UAV has left
+    uav_computing_energy_j: np.ndarray  # (...,) sum_k E^com_{S,k}(n)
+    cost: np.ndarray  # (...,) U_c(n), the slot's share of eq. (AverCost)
+    violations: SlotViolations
+
+
+class SlotOutcome(NamedTuple):
+    """One slot: the next state, what happened, and the energy used beyond the budget so far."""
+
+    state: SlotState  # at the start of slot n+1
+    flows: SlotFlows
+    uav_energy_overrun_j: np.ndarray  # (...,) energy used beyond E_S^max - E_S^min, eq. (ESN) [J]
+
+
+def _sum_users(values):
+    """Sum over the users' axis; `np.add.reduce` skips the Python layer of `ndarray.sum`."""
+    return np.add.reduce(values, axis=-1)
+
+
+def _above(value, limit: float):
+    """How far `value` exceeds `limit` (a "<=" constraint), zero within `FEASIBILITY_RTOL`."""
+    over = value - limit
+    return over * (over > FEASIBILITY_RTOL * abs(limit))
+
+
+def _outside(value, low: float, high: float):
+    """How far `value` lies outside [low, high], zero within `FEASIBILITY_RTOL` of the range."""
+    over = np.maximum(value - high, low - value)
+    return over * (over > FEASIBILITY_RTOL * max(abs(low), abs(high)))
+
+
+def slot_flows(
+    scenario,
+    layout_: Layout,
+    position_m,
+    next_position_m,
+    tx_power_w,
+    cpu_hz,
+    uav_serving,
+    active,
+    *,
+    scheme: str = "noma",
+) -> SlotFlows:
+    """Rates, bits, energies, cost and constraint terms of a slot, given who is active.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The system's parameters.
+    layout_ : Layout
+        User positions and the eavesdropper's bounds (`layout`); batch axes allowed.
+    position_m, next_position_m : array_like
+        (..., 3) q_S(n) and q_S(n+1). [m]
+    tx_power_w : array_like
+        (..., K) planned p_k(n). [W]
+    cpu_hz : array_like
+        (..., K) planned f_k(n). [Hz]
+    uav_serving : bool or array_like
+        (...,) whether the UAV is still on its mission in this slot (see the module docstring).
+    active : array_like of bool
+        (..., K) which users start the slot with data, T_k(n).
+    scheme : {"noma", "tdma"}
+        NOMA at S, or the TDMA benchmark with the slot shared equally by the K users.
+    """
+    noma = scheme == "noma"
+    if not noma and scheme != "tdma":
+        check_scheme(scheme)
+    s = scenario
+    time_share = 1.0 if noma else 1.0 / s.num_users
+    position = np.asarray(position_m, dtype=float)
+    next_position = np.asarray(next_position_m, dtype=float)
+    # A plain bool stays one: numpy's 0-d arrays cost far more per operation.
+    serving = uav_serving if isinstance(uav_serving, bool) else np.asarray(uav_serving, bool)
+    planned_power = np.asarray(tx_power_w, dtype=float)
+    planned_cpu = np.asarray(cpu_hz, dtype=float)
+
+    # Rule 1: an idle user is silent and does not compute, whatever the plan says.
+    power = np.maximum(planned_power, 0.0) * active
+    cpu = np.maximum(planned_cpu, 0.0) * active
+    transmitting = power > 0.0
+
+    # Rates at q_S(n): the UAV receives only while it serves.
+    horizontal = horizontal_distance_m(layout_.users_xy_m, position[..., None, :])
+    gain_to_uav = ground_to_air_gain(horizontal, position[..., None, 2], s)
+    at_uav = rate_bps(
+        uav_sinr(gain_to_uav, power, s.noise_at_uav_w, noma=noma), s.bandwidth_hz, time_share
+    )
+    if serving is not True:
+        at_uav = at_uav * np.asarray(serving)[..., None]
+    at_eve = rate_bps(
+        eve_worst_case_sinr(layout_.eve, power, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
+        s.bandwidth_hz,
+        time_share,
+    )
+    secrecy = secrecy_rate_bps(at_uav, at_eve)
+
+    # Rule 2: only secure transmissions are credited.
+    secrecy_shortfall = _above(-secrecy, -s.min_secrecy_rate_bps) * transmitting
+    credited = transmitting & (secrecy_shortfall == 0.0)
+    off_bits = offloaded_bits(secrecy * credited, s.slot_s)
+
+    # Energy: the users' (rule 4), the UAV's computing and its flight while it serves.
+    user_energy = local_energy_j(cpu, s.slot_s, s.user_capacitance) + transmit_energy_j(
+        power, s.slot_s, time_share
+    )
+    server_cpu = uav_cpu_hz(off_bits, s.slot_s, s.uav_cycles_per_bit)
+    speed = speed_mps(position, next_position, s.slot_s)
+    disk_gap = distance_to_disk_m(next_position, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+    return SlotFlows(
+        active=active,
+        transmitting=transmitting,
+        rate_at_uav_bps=at_uav,
+        rate_at_eve_bps=at_eve,
+        secrecy_rate_bps=secrecy,
+        local_bits=local_bits(cpu, s.slot_s, s.user_cycles_per_bit),
+        offloaded_bits=off_bits,
+        user_energy_j=user_energy,
+        speed_mps=speed,
+        flight_energy_j=flight_energy_j(propulsion_power_w(speed, s), s.slot_s) * serving,
+        uav_computing_energy_j=_sum_users(
+            uav_computing_energy_j(server_cpu, s.slot_s, s.uav_capacitance)
+        ),
+        # Rule 5: an active user's slot is delta_t of delay.
+        cost=average_cost(_sum_users(user_energy), s.slot_s * _sum_users(active), s),
+        violations=SlotViolations(
+            speed=_above(speed, s.max_speed_mps) * serving,
+            altitude=_outside(next_position[..., 2], s.min_altitude_m, s.max_altitude_m) * serving,
+            collision=_above(-disk_gap, -s.min_eve_distance_m) * serving,
+            secrecy=secrecy_shortfall,
+            uav_cpu=_above(_sum_users(server_cpu), s.max_uav_cpu_hz),
+            power=_outside(planned_power, 0.0, s.max_tx_power_w) * active,
+            frequency=_outside(planned_cpu, 0.0, s.max_user_cpu_hz) * active,
+        ),
+    )
+
+
+def advance(state: SlotState, flows: SlotFlows, next_position_m) -> SlotOutcome:
+    """Carry the state into the next slot: rule 3's remaining data and the UAV's energy."""
+    energy_left = uav_energy_left_j(
+        state.uav_energy_left_j, flows.flight_energy_j, flows.uav_computing_energy_j
+    )
+    return SlotOutcome(
+        state=SlotState(
+            np.asarray(next_position_m, dtype=float),
+            remaining_bits(state.remaining_bits, flows.local_bits, flows.offloaded_bits),
+            energy_left,
+        ),
+        flows=flows,
+        uav_energy_overrun_j=uav_energy_overrun_j(energy_left),
+    )
+
+
+def uav_energy_overrun_j(energy_left_j):
+    """Energy used beyond the budget E_S^max - E_S^min, from the energy left; eq. (ESN). [J]"""
+    return _above(-energy_left_j, 0.0)
+
+
+def slot_transition(
+    scenario,
+    layout_: Layout,
+    state: SlotState,
+    next_position_m,
+    tx_power_w,
+    cpu_hz,
+    uav_serving=True,
+    *,
+    scheme: str = "noma",
+) -> SlotOutcome:
+    """Advance the system by one slot: `slot_flows` for the users active in `state`, then
+    `advance`.
+
+    Parameters are those of `slot_flows`, with the slot's start taken from `state`.
+    """
+    flows = slot_flows(
+        scenario,
+        layout_,
+        state.position_m,
+        next_position_m,
+        tx_power_w,
+        cpu_hz,
+        uav_serving,
+        state.remaining_bits > 0.0,
+        scheme=scheme,
+    )
+    return advance(state, flows, next_position_m)

@@ -1,0 +1,3 @@
+from uavmec.cli import main
+
+main()

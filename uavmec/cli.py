@@ -1,0 +1,208 @@
+"""The `uavmec` command: a thin layer over the library; each action is also a Python call."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from model.atomic import atomic_path
+from model.evaluate import Evaluation, evaluate
+from model.plan import Plan, PlanError
+from model.scenario import Scenario, ScenarioError, with_random_users
+from model.scenario_file import load_scenario, save_scenario, scenario_to_toml
+from model.transition import SCHEMES
+
+SCENARIO_OPTION = click.option(
+    "--scenario",
+    "scenario_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Scenario TOML file (default: the paper's scenario).",
+)
+SCHEME_OPTION = click.option(
+    "--scheme",
+    type=click.Choice(SCHEMES),
+    default="noma",
+    show_default=True,
+    help="Multiple access at the UAV: NOMA, or the TDMA benchmark.",
+)
+
+
+def read_scenario(scenario_file: Path | None) -> Scenario:
+    """The scenario of a --scenario option, errors turned into a clean CLI message."""
+    if scenario_file is None:
+        return Scenario()
+    try:
+        return load_scenario(scenario_file)
+    except ScenarioError as error:
+        raise click.ClickException(str(error)) from None
+
+
+@click.group()
+@click.version_option(package_name="uavmec")
+def main() -> None:
+    """uavmec: secure computation offloading to a UAV edge server (NOMA, jammer, eavesdropper)."""
+
+
+# --- scenario ---------------------------------------------------------------------------------
+@main.group()
+def scenario() -> None:
+    """Write or show scenario files."""
+
+
+@scenario.command("new")
+@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--layout-seed",
+    type=int,
+    default=None,
+    help="Draw the users uniformly over the area (outside the disk) with this seed.",
+)
+@click.option(
+    "--users",
+    "num_users",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Number of users K of the random layout (with --layout-seed).",
+)
+@click.option("--force", is_flag=True, help="Replace FILE if it exists.")
+def scenario_new(file: Path, layout_seed: int | None, num_users: int | None, force: bool) -> None:
+    """Write the default scenario to FILE, one comment per field."""
+    chosen = Scenario()
+    if layout_seed is not None:
+        chosen = with_random_users(chosen, layout_seed, num_users)
+    elif num_users is not None:
+        raise click.UsageError("--users needs --layout-seed (a random layout of K users)")
+    try:
+        save_scenario(chosen, file, overwrite=force)
+    except FileExistsError as error:
+        raise click.ClickException(str(error)) from None
+    click.echo(f"wrote {file}")
+
+
+@scenario.command("show")
+@SCENARIO_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print the fields in SI units as JSON.")
+def scenario_show(scenario_file: Path | None, as_json: bool) -> None:
+    """Print the resolved scenario (defaults filled in)."""
+    resolved = read_scenario(scenario_file)
+    if as_json:
+        click.echo(json.dumps(resolved.to_dict(), indent=2))
+    else:
+        click.echo(scenario_to_toml(resolved), nl=False)
+
+
+# --- evaluate ---------------------------------------------------------------------------------
+@main.command("evaluate")
+@click.argument(
+    "plan_file", metavar="PLAN.csv", type=click.Path(exists=True, dir_okay=False, path_type=Path)
+)
+@SCENARIO_OPTION
+@SCHEME_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print the evaluation as JSON.")
+@click.option(
+    "--per-slot",
+    "per_slot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write one row per slot (rates, data, energy, flags).",
+)
+def evaluate_command(
+    plan_file: Path, scenario_file: Path | None, scheme: str, as_json: bool, per_slot: Path | None
+) -> None:
+    """Judge a plan: cost, energy, delay, unfinished data and every constraint."""
+    resolved = read_scenario(scenario_file)
+    try:
+        plan = Plan.from_csv(plan_file, resolved)
+    except PlanError as error:
+        raise click.ClickException(str(error)) from None
+    result = evaluate(resolved, plan, scheme)
+    if per_slot is not None:
+        with atomic_path(per_slot) as temporary:
+            result.per_slot().to_csv(temporary, index=False)
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), indent=2))
+    else:
+        click.echo(format_evaluation(result, resolved, str(plan_file)))
+
+
+def format_evaluation(result: Evaluation, scenario: Scenario, name: str) -> str:
+    """A readable summary of an evaluation."""
+    per_user = ", ".join(f"{d:g}" for d in result.user_delay_s)
+    lines = [
+        f"plan {name}: {result.num_slots} slots ({result.num_slots * scenario.slot_s:g} s), "
+        f"scheme {result.scheme}",
+        f"  cost U_c           {result.cost:.6g}",
+        f"  users' energy E_c  {result.energy_j:.6g} J",
+        f"  users' delay T_c   {result.delay_s:g} s (per user: {per_user} s)",
+        f"  unfinished data    {result.unfinished_bits:.6g} bit",
+        f"  UAV energy         {result.uav_energy_j:.6g} J of {scenario.uav_energy_budget_j:g} J "
+        f"(flight {result.uav_flight_energy_j:.6g} J, computing "
+        f"{result.uav_computing_energy_j:.6g} J)",
+    ]
+    broken = {k: r for k, r in result.violations.items() if r.slots}
+    if broken:
+        lines.append("  constraints broken:")
+        for kind, report in broken.items():
+            lines.append(
+                f"    {kind:<11} {report.slots} slot(s), worst {report.worst:.4g} {report.unit}"
+            )
+    else:
+        lines.append("  constraints        all met in every slot")
+    lines.append(f"  feasible           {'yes' if result.feasible else 'NO'}")
+    return "\n".join(lines)
+
+
+# --- baselines --------------------------------------------------------------------------------
+@main.group()
+def baseline() -> None:
+    """Simple plan generators."""
+
+
+def _write_plan(plan: Plan, output: Path) -> None:
+    plan.to_csv(output)
+    click.echo(f"wrote {output} ({plan.num_slots} slots)")
+
+
+@baseline.command("local")
+@SCENARIO_OPTION
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Plan CSV to write.",
+)
+def baseline_local(scenario_file: Path | None, output: Path) -> None:
+    """All-local computing: every user at F_max, nothing offloaded, the UAV unused."""
+    from solvers.baselines import local_plan
+
+    _write_plan(local_plan(read_scenario(scenario_file)), output)
+
+
+@baseline.command("fly-and-serve")
+@SCENARIO_OPTION
+@SCHEME_OPTION
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Plan CSV to write.",
+)
+def baseline_fly_and_serve(scenario_file: Path | None, scheme: str, output: Path) -> None:
+    """Greedy heuristic: visit the users, let every secure user transmit at full power."""
+    from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan
+
+    try:
+        plan = fly_and_serve_plan(read_scenario(scenario_file), scheme)
+    except NoFeasiblePlanError as error:
+        raise click.ClickException(str(error)) from None
+    _write_plan(plan, output)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
