@@ -22,6 +22,13 @@ SCENARIO_OPTION = click.option(
     default=None,
     help="Scenario TOML file (default: the paper's scenario).",
 )
+PLAN_OUTPUT_OPTION = click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Plan CSV to write.",
+)
 SCHEME_OPTION = click.option(
     "--scheme",
     type=click.Choice(SCHEMES),
@@ -169,13 +176,7 @@ def _write_plan(plan: Plan, output: Path) -> None:
 
 @baseline.command("local")
 @SCENARIO_OPTION
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
-    help="Plan CSV to write.",
-)
+@PLAN_OUTPUT_OPTION
 def baseline_local(scenario_file: Path | None, output: Path) -> None:
     """All-local computing: every user at F_max, nothing offloaded, the UAV unused."""
     from solvers.baselines import local_plan
@@ -186,13 +187,7 @@ def baseline_local(scenario_file: Path | None, output: Path) -> None:
 @baseline.command("fly-and-serve")
 @SCENARIO_OPTION
 @SCHEME_OPTION
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
-    help="Plan CSV to write.",
-)
+@PLAN_OUTPUT_OPTION
 def baseline_fly_and_serve(scenario_file: Path | None, scheme: str, output: Path) -> None:
     """Greedy heuristic: visit the users, let every secure user transmit at full power."""
     from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan
