@@ -71,6 +71,11 @@ def check_scheme(scheme: str) -> str:
     return scheme
 
 
+def time_share(scheme: str, num_users: int) -> float:
+    """The share of a slot a user transmits in: all of it with NOMA, 1/K with TDMA."""
+    return 1.0 if scheme == "noma" else 1.0 / num_users
+
+
 class Layout(NamedTuple):
     """What follows from where the users are and nothing else: their positions and E's bounds.
 
@@ -138,6 +143,7 @@ class SlotFlows(NamedTuple):
 
     active: np.ndarray  # (..., K) T_k(n): the user starts the slot with data
     transmitting: np.ndarray  # (..., K) active and p_k(n) > 0
+    tx_power_w: np.ndarray  # (..., K) the power sent: the plan's for active users, else 0 [W]
     rate_at_uav_bps: np.ndarray  # (..., K) R_{k,S}(n), zero once the UAV has left
     rate_at_eve_bps: np.ndarray  # (..., K) R^ub_{k,E}(n)
     secrecy_rate_bps: np.ndarray  # (..., K) R^sec_k(n)
@@ -213,7 +219,7 @@ def slot_flows(
     if not noma and scheme != "tdma":
         check_scheme(scheme)
     s = scenario
-    time_share = 1.0 if noma else 1.0 / s.num_users
+    share = time_share(scheme, s.num_users)
     position = np.asarray(position_m, dtype=float)
     next_position = np.asarray(next_position_m, dtype=float)
     # A plain bool stays one: numpy's 0-d arrays cost far more per operation.
@@ -230,14 +236,14 @@ def slot_flows(
     horizontal = horizontal_distance_m(layout_.users_xy_m, position[..., None, :])
     gain_to_uav = ground_to_air_gain(horizontal, position[..., None, 2], s)
     at_uav = rate_bps(
-        uav_sinr(gain_to_uav, power, s.noise_at_uav_w, noma=noma), s.bandwidth_hz, time_share
+        uav_sinr(gain_to_uav, power, s.noise_at_uav_w, noma=noma), s.bandwidth_hz, share
     )
     if serving is not True:
         at_uav = at_uav * np.asarray(serving)[..., None]
     at_eve = rate_bps(
         eve_worst_case_sinr(layout_.eve, power, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
         s.bandwidth_hz,
-        time_share,
+        share,
     )
     secrecy = secrecy_rate_bps(at_uav, at_eve)
 
@@ -248,7 +254,7 @@ def slot_flows(
 
     # Energy: the users' (rule 4), the UAV's computing and its flight while it serves.
     user_energy = local_energy_j(cpu, s.slot_s, s.user_capacitance) + transmit_energy_j(
-        power, s.slot_s, time_share
+        power, s.slot_s, share
     )
     server_cpu = uav_cpu_hz(off_bits, s.slot_s, s.uav_cycles_per_bit)
     speed = speed_mps(position, next_position, s.slot_s)
@@ -256,6 +262,7 @@ def slot_flows(
     return SlotFlows(
         active=active,
         transmitting=transmitting,
+        tx_power_w=power,
         rate_at_uav_bps=at_uav,
         rate_at_eve_bps=at_eve,
         secrecy_rate_bps=secrecy,

@@ -199,5 +199,178 @@ def baseline_fly_and_serve(scenario_file: Path | None, scheme: str, output: Path
     _write_plan(plan, output)
 
 
+# --- studies ----------------------------------------------------------------------------------
+@main.group()
+def study() -> None:
+    """Run every method on the same scenarios; tables as CSV, the paper's figures."""
+
+
+def study_options(default_out: str, presets):
+    """The options every study verb shares."""
+
+    def decorate(command):
+        options = [
+            SCENARIO_OPTION,
+            click.option(
+                "--preset",
+                type=click.Choice(list(presets)),
+                default="default",
+                show_default=True,
+                help="Size of the study.",
+            ),
+            click.option(
+                "--out",
+                "out_dir",
+                type=click.Path(file_okay=False, path_type=Path),
+                default=Path(default_out),
+                show_default=True,
+                help="Study directory (rerun to resume).",
+            ),
+            click.option(
+                "--workers",
+                type=click.IntRange(min=1),
+                default=1,
+                show_default=True,
+                help="Cells run in parallel, one thread each.",
+            ),
+            click.option(
+                "--backend",
+                type=click.Choice(["local", "ray"]),
+                default="local",
+                show_default=True,
+                help="Worker processes here, or a Ray cluster.",
+            ),
+            click.option(
+                "--address", default=None, help="Ray cluster address (default: start a local one)."
+            ),
+        ]
+        for option in reversed(options):
+            command = option(command)
+        return command
+
+    return decorate
+
+
+def _run_study(function, **kwargs) -> None:
+    from studies.grid import StudyConfigError
+
+    try:
+        function(**kwargs, echo=click.echo)
+    except (StudyConfigError, ScenarioError, ValueError, RuntimeError) as error:
+        raise click.ClickException(str(error)) from None
+
+
+@study.command("compare")
+@study_options("results/compare", ["quick", "default", "paper"])
+def study_compare(scenario_file, preset, out_dir, workers, backend, address) -> None:
+    """Every method and scheme on the paper's and seeded random layouts: runs.csv, summary.csv."""
+    from studies.compare import run_compare
+
+    _run_study(
+        run_compare,
+        out_dir=out_dir,
+        scenario=read_scenario(scenario_file),
+        preset=preset,
+        workers=workers,
+        backend=backend,
+        address=address,
+    )
+
+
+METHODS_OPTION = click.option(
+    "--methods",
+    default=None,
+    metavar="M1,M2",
+    help="Comma-separated methods to run instead of the study's own (e.g. sca,ddpg).",
+)
+
+
+def _methods(text: str | None):
+    return None if text is None else tuple(m.strip() for m in text.split(",") if m.strip())
+
+
+def _figure_command(name: str, summary: str):
+    @study.command(name, help=summary)
+    @study_options(f"results/{name}", ["quick", "default", "paper"])
+    @METHODS_OPTION
+    def command(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
+        from studies.figures import run_figure
+
+        _run_study(
+            run_figure,
+            name=name,
+            out_dir=out_dir,
+            scenario=read_scenario(scenario_file),
+            preset=preset,
+            methods=_methods(methods),
+            workers=workers,
+            backend=backend,
+            address=address,
+        )
+
+    return command
+
+
+for _name, _summary in (
+    ("convergence", "DDPG's return and cost per episode for w1 in {0.2, 0.5, 0.8} (Fig 3)."),
+    ("weights", "Energy and delay cost per w1 for Local, TDMA and NOMA (Fig 4)."),
+    ("trajectory", "The UAV's 3-D and 2-D trajectories of the DDPG and SCA/BCD plans (Fig 5)."),
+    ("data-size", "Cost against the task size L_k (Fig 6)."),
+    ("secrecy", "Cost against R_min^sec, one line per radius r_E (Fig 7)."),
+):
+    _figure_command(_name, _summary)
+
+
+@study.command("scale")
+@study_options("results/scale", ["quick", "default", "paper"])
+@METHODS_OPTION
+def study_scale(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
+    """Cost and runtime of SCA/BCD and DDPG against K and the UAV's energy budget."""
+    from studies.scale import run_scale
+
+    kwargs = {} if methods is None else {"methods": _methods(methods)}
+    _run_study(
+        run_scale,
+        out_dir=out_dir,
+        scenario=read_scenario(scenario_file),
+        preset=preset,
+        workers=workers,
+        backend=backend,
+        address=address,
+        **kwargs,
+    )
+
+
+@study.command("security")
+@click.option(
+    "--study",
+    "study_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("results/compare"),
+    show_default=True,
+    help="A finished study whose plans to check.",
+)
+@click.option(
+    "--samples",
+    type=click.IntRange(min=1),
+    default=2000,
+    show_default=True,
+    help="Uniform samples of the eavesdropper's disk (plus its rim and worst points).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the samples.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Where security.csv goes (default: the study's directory).",
+)
+def study_security(study_dir, samples, seed, out_dir) -> None:
+    """Fraction of transmissions below R_min at actual eavesdropper positions, per plan."""
+    from studies.security import run_security
+
+    _run_study(run_security, study_dir=study_dir, out_dir=out_dir, samples=samples, seed=seed)
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -1,0 +1,310 @@
+"""The paper's figures, each a study: a grid of cells, a tidy CSV and a PNG.
+
+- `convergence` (Fig. 3): DDPG's episode return and cost over training, for w_1 in
+  {0.2, 0.5, 0.8}, NOMA and TDMA;
+- `weights` (Fig. 4): each method's weighted energy and delay cost for each w_1;
+- `trajectory` (Fig. 5): the UAV's 3-D and 2-D paths with the users, the jammer and E's disk;
+- `data-size` (Fig. 6): cost against the task size L_k;
+- `secrecy` (Fig. 7): cost against the threshold R^sec_min, one line per radius r_E.
+
+Every cell is judged by `model.evaluate`; a run that leaves data unfinished or breaks a
+constraint is kept in the CSV with ``feasible = False`` and drawn hollow.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from model.atomic import atomic_path
+from model.plan import Plan
+from model.scenario import Scenario
+from studies.grid import Cell, cell_file, prepare_study_dir, run_grid
+from studies.methods import run_cell
+from studies.presets import method_settings
+from studies.tables import write_csv
+
+__all__ = ["FIGURES", "run_figure"]
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One of the paper's figures as a study."""
+
+    name: str
+    methods: tuple[str, ...]  # the methods drawn by default
+    grid: Callable[[str, dict], list[Cell]]  # (preset, methods' schemes) -> cells
+    draw: Callable[[Path, list[Cell], pd.DataFrame, Scenario], pd.DataFrame]
+
+
+def _schemes(method: str) -> tuple[str, ...]:
+    return ("none",) if method == "local" else ("noma", "tdma")
+
+
+def _sweep(methods, parameter: str, values, seeds=(0,), schemes=None) -> list[Cell]:
+    cells = []
+    for method in methods:
+        for scheme in schemes or _schemes(method):
+            for value in values:
+                for seed in seeds:
+                    cells.append(Cell(method, scheme, "paper", seed, ((parameter, value),)))
+    return cells
+
+
+def _save(figure, path: Path) -> None:
+    figure.tight_layout()
+    with atomic_path(path) as temporary:
+        figure.savefig(temporary, dpi=130, format="png")
+    plt.close(figure)
+
+
+def _method_label(method: str, scheme: str) -> str:
+    return method if scheme == "none" else f"{method} {scheme.upper()}"
+
+
+def _lines(axis, table: pd.DataFrame, x: str, y: str, group, label) -> None:
+    """Mean over seeds per group, labelled by ``label(*group_values)``; hollow markers where a
+    run was infeasible."""
+    for keys, members in table.groupby(list(group), sort=False):
+        means = members.groupby(x, sort=True).agg(value=(y, "mean"), feasible=("feasible", "all"))
+        (line,) = axis.plot(means.index, means["value"], marker="o", label=label(*keys))
+        hollow = means[~means["feasible"]]
+        axis.plot(
+            hollow.index,
+            hollow["value"],
+            "o",
+            markerfacecolor="white",
+            markeredgecolor=line.get_color(),
+        )
+
+
+# --- Fig. 3: convergence -------------------------------------------------------------------------
+def _convergence_grid(preset: str, methods) -> list[Cell]:
+    weights = (0.5,) if preset == "quick" else (0.2, 0.5, 0.8)
+    return _sweep([m for m in methods if m != "local"], "energy_weight", weights)
+
+
+def _draw_convergence(study, cells, runs, scenario) -> pd.DataFrame:
+    logs = []
+    for cell in cells:
+        path = cell_file(study, cell, "train_log.csv")
+        if not path.exists():
+            continue
+        log = pd.read_csv(path)
+        log.insert(0, "energy_weight", dict(cell.overrides)["energy_weight"])
+        log.insert(0, "scheme", cell.scheme)
+        log.insert(0, "method", cell.method)
+        logs.append(log[["method", "scheme", "energy_weight", "episode", "return", "cost"]])
+    if not logs:
+        raise RuntimeError("convergence needs a trained method (ddpg) that writes a training log")
+    table = pd.concat(logs, ignore_index=True)
+    figure, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for (method, scheme, weight), log in table.groupby(["method", "scheme", "energy_weight"]):
+        label = f"{_method_label(method, scheme)}, w1 = {weight:g}"
+        window = max(1, len(log) // 20)
+        for axis, column in zip(axes, ("return", "cost"), strict=True):
+            smooth = log[column].rolling(window, min_periods=1).mean()
+            axis.plot(log["episode"], smooth, label=label)
+    axes[0].set(xlabel="episode", ylabel="accumulated reward", title="(a) accumulated reward")
+    axes[1].set(xlabel="episode", ylabel="average cost U_c", title="(b) average cost")
+    axes[1].legend(fontsize=8)
+    _save(figure, study / "convergence.png")
+    return table
+
+
+# --- Fig. 4: weights ---------------------------------------------------------------------------
+def _weights_grid(preset: str, methods) -> list[Cell]:
+    weights = (0.2, 0.8) if preset == "quick" else (0.2, 0.5, 0.8)
+    return _sweep(methods, "energy_weight", weights)
+
+
+def _draw_weights(study, cells, runs, scenario) -> pd.DataFrame:
+    table = runs.copy()
+    k = scenario.num_users
+    table["energy_cost"] = (
+        table["energy_weight"] * scenario.energy_unit_cost * table["energy_J"] / k
+    )
+    table["delay_cost"] = (
+        (1.0 - table["energy_weight"]) * scenario.delay_unit_cost * table["delay_s"] / k
+    )
+    weights = sorted(table["energy_weight"].unique())
+    figure, axes = plt.subplots(1, len(weights), figsize=(4 * len(weights), 4), squeeze=False)
+    for axis, weight in zip(axes[0], weights, strict=True):
+        at = table[table["energy_weight"] == weight]
+        means = at.groupby(["method", "scheme"], sort=False)[["energy_cost", "delay_cost"]].mean()
+        labels = [_method_label(m, s).replace(" ", "\n") for m, s in means.index]
+        axis.bar(labels, means["delay_cost"], label="delay cost")
+        axis.bar(labels, means["energy_cost"], bottom=means["delay_cost"], label="energy cost")
+        axis.set(title=f"w1 = {weight:g}", ylabel="cost", yscale="log")
+        axis.tick_params(axis="x", labelsize=8)
+    axes[0][0].legend(fontsize=8)
+    _save(figure, study / "weights.png")
+    return table
+
+
+# --- Fig. 5: trajectory ------------------------------------------------------------------------
+def _trajectory_grid(preset: str, methods) -> list[Cell]:
+    return [Cell(m, "noma", "paper", 0) for m in methods if m != "local"]
+
+
+def _draw_trajectory(study, cells, runs, scenario) -> pd.DataFrame:
+    paths = []
+    for cell in cells:
+        plan = Plan.from_csv(cell_file(study, cell, "plan.csv"))
+        positions = plan.positions_m
+        paths.append(
+            pd.DataFrame(
+                {
+                    "method": cell.method,
+                    "scheme": cell.scheme,
+                    "slot": np.arange(len(positions)),
+                    "x_m": positions[:, 0],
+                    "y_m": positions[:, 1],
+                    "z_m": positions[:, 2],
+                }
+            )
+        )
+    table = pd.concat(paths, ignore_index=True)
+    figure = plt.figure(figsize=(11, 4.8))
+    axis3 = figure.add_subplot(1, 2, 1, projection="3d")
+    axis2 = figure.add_subplot(1, 2, 2)
+    for (method, scheme), path in table.groupby(["method", "scheme"], sort=False):
+        label = _method_label(method, scheme)
+        axis3.plot(path["x_m"], path["y_m"], path["z_m"], label=label)
+        axis2.plot(path["x_m"], path["y_m"], label=label)
+    users = scenario.users_xy
+    angle = np.linspace(0, 2 * np.pi, 100)
+    disk = scenario.eve_centre + scenario.eve_radius_m * np.stack([np.cos(angle), np.sin(angle)], 1)
+    jammer = scenario.jammer_xy
+    axis2.scatter(users[:, 0], users[:, 1], marker="^", color="black", label="users")
+    axis2.scatter(*jammer, marker="s", color="tab:green", label="jammer J")
+    axis2.plot(disk[:, 0], disk[:, 1], color="tab:red", label="E's disk")
+    axis3.scatter(users[:, 0], users[:, 1], 0.0, marker="^", color="black")
+    axis3.scatter(*jammer, 0.0, marker="s", color="tab:green")
+    axis3.plot(disk[:, 0], disk[:, 1], scenario.eve_altitude_m, color="tab:red")
+    for k, (x, y) in enumerate(users, start=1):
+        axis2.annotate(f"U{k}", (x, y), textcoords="offset points", xytext=(4, 4))
+    axis3.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="(a) 3-D trajectory")
+    axis2.set(xlabel="x (m)", ylabel="y (m)", title="(b) 2-D trajectory", aspect="equal")
+    axis2.legend(fontsize=7)
+    _save(figure, study / "trajectory.png")
+    return table
+
+
+# --- Fig. 6: data size -------------------------------------------------------------------------
+def _data_size_grid(preset: str, methods) -> list[Cell]:
+    sizes = (50e6, 100e6) if preset == "quick" else (40e6, 60e6, 80e6, 100e6, 120e6)
+    return _sweep(methods, "task_bits", sizes)
+
+
+def _draw_data_size(study, cells, runs, scenario) -> pd.DataFrame:
+    table = runs.assign(task_mbit=runs["task_bits"] / 1e6)
+    figure, axis = plt.subplots(figsize=(6, 4))
+    _lines(axis, table, "task_mbit", "cost", ("method", "scheme"), _method_label)
+    axis.set(xlabel="task size L_k (Mbit)", ylabel="average cost U_c", yscale="log")
+    axis.legend(fontsize=8)
+    _save(figure, study / "data-size.png")
+    return table
+
+
+# --- Fig. 7: secrecy threshold and eavesdropper uncertainty -------------------------------------
+def _secrecy_grid(preset: str, methods) -> list[Cell]:
+    thresholds = (0.5e6, 0.9e6) if preset == "quick" else (0.5e6, 0.9e6, 1.3e6, 1.7e6)
+    radii = (15.0, 25.0) if preset == "quick" else (15.0, 25.0, 35.0)
+    cells = []
+    for method in methods:
+        for threshold in thresholds:
+            for radius in radii:
+                overrides = (("min_secrecy_rate_bps", threshold), ("eve_radius_m", radius))
+                cells.append(Cell(method, "noma", "paper", 0, overrides))
+    return cells
+
+
+def _draw_secrecy(study, cells, runs, scenario) -> pd.DataFrame:
+    table = runs.assign(min_secrecy_mbps=runs["min_secrecy_rate_bps"] / 1e6)
+    figure, axis = plt.subplots(figsize=(6, 4))
+    _lines(
+        axis,
+        table,
+        "min_secrecy_mbps",
+        "cost",
+        ("method", "eve_radius_m"),
+        lambda method, radius: f"{method}, r_E = {radius:g} m",
+    )
+    axis.set(xlabel="secrecy threshold R_min (Mbps)", ylabel="average cost U_c")
+    axis.legend(fontsize=8)
+    _save(figure, study / "secrecy.png")
+    return table
+
+
+FIGURES: dict[str, Figure] = {
+    "convergence": Figure("convergence", ("ddpg",), _convergence_grid, _draw_convergence),
+    "weights": Figure("weights", ("local", "sca", "ddpg"), _weights_grid, _draw_weights),
+    "trajectory": Figure("trajectory", ("sca", "ddpg"), _trajectory_grid, _draw_trajectory),
+    "data-size": Figure("data-size", ("local", "sca", "ddpg"), _data_size_grid, _draw_data_size),
+    "secrecy": Figure("secrecy", ("sca", "ddpg"), _secrecy_grid, _draw_secrecy),
+}
+
+
+def run_figure(
+    name: str,
+    out_dir=None,
+    scenario: Scenario | None = None,
+    preset: str = "default",
+    *,
+    methods=None,
+    workers: int = 1,
+    backend: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+    echo=print,
+) -> pd.DataFrame:
+    """Run (or resume) one figure's study; writes ``<name>.csv`` and ``<name>.png``.
+
+    Parameters
+    ----------
+    name : str
+        One of `FIGURES`.
+    out_dir : path, optional
+        Study directory; ``results/<name>`` by default.
+    methods : sequence of str, optional
+        The methods to draw; the figure's own by default.
+    """
+    if name not in FIGURES:
+        raise ValueError(f"figure {name!r} is not known; allowed: {', '.join(FIGURES)}")
+    figure = FIGURES[name]
+    methods = tuple(figure.methods if methods is None else methods)
+    scenario = Scenario() if scenario is None else scenario
+    config = {
+        "study": name,
+        "preset": preset,
+        "methods": method_settings(preset, methods),
+    }
+    study = prepare_study_dir(
+        Path("results") / name if out_dir is None else out_dir, scenario, config
+    )
+    cells = figure.grid(preset, methods)
+    rows = run_grid(
+        cells,
+        run_cell,
+        study,
+        config,
+        workers=workers,
+        backend=backend,
+        address=address,
+        progress=progress,
+        description=name,
+    )
+    table = figure.draw(study, cells, pd.DataFrame(rows), scenario)
+    write_csv(table, study / f"{name}.csv")
+    echo(f"wrote {study / f'{name}.csv'} and {study / f'{name}.png'}")
+    return table

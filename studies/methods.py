@@ -1,0 +1,116 @@
+"""Every method a study can run, behind one signature, and the cell function that runs them.
+
+A method takes a scenario, a scheme, a seed and its settings and returns a `MethodRun`: the plan
+it hands over and how long it took. `run_cell` judges that plan with `model.evaluate` like every
+other method's, so the rows of a study differ only in the method.
+
+`solve_time_s` is the time a method needs before its first decision (an optimiser's solve, an
+agent's training); `decision_time_us` is the time per slot decision when the plan is executed
+online (a policy's forward pass), and empty (NaN) for methods that hand over a precomputed plan.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import math
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from model.evaluate import VIOLATION_KINDS, Evaluation, evaluate
+from model.plan import Plan
+from model.scenario import Scenario
+from model.scenario_file import scenario_from_mapping
+from studies.grid import Cell, CellResult
+
+__all__ = ["METHODS", "MethodRun", "evaluation_row", "optional_methods_missing", "run_cell"]
+
+
+@dataclass
+class MethodRun:
+    """What a method hands over."""
+
+    plan: Plan
+    solve_time_s: float
+    decision_time_us: float = math.nan
+    files: dict[str, str] = field(default_factory=dict)  # e.g. a training log as CSV text
+
+
+MethodFunction = Callable[[Scenario, str, int, dict], MethodRun]
+
+
+def _local(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    from solvers.baselines import local_plan
+
+    start = time.perf_counter()
+    plan = local_plan(scenario)
+    return MethodRun(plan, time.perf_counter() - start)
+
+
+def _fly_and_serve(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    from solvers.baselines import fly_and_serve_plan
+
+    start = time.perf_counter()
+    plan = fly_and_serve_plan(scenario, scheme)
+    return MethodRun(plan, time.perf_counter() - start)
+
+
+METHODS: dict[str, MethodFunction] = {
+    "local": _local,
+    "fly-and-serve": _fly_and_serve,
+}
+
+
+# Peers that need an optional extra; a study skips them, with a line saying so, when it is absent.
+OPTIONAL_DEPENDENCIES = {"td3": "stable_baselines3", "sac": "stable_baselines3"}
+
+
+def optional_methods_missing(methods) -> dict[str, str]:
+    """The methods among `methods` that cannot run here, with the reason."""
+    missing = {}
+    for method in methods:
+        module = OPTIONAL_DEPENDENCIES.get(method)
+        if module is not None and importlib.util.find_spec(module) is None:
+            missing[method] = f"{module} is not installed (pip install 'uavmec[peers]')"
+    return missing
+
+
+def evaluation_row(evaluation: Evaluation) -> dict:
+    """The columns every study reports for an evaluated plan."""
+    row = {
+        "cost": evaluation.cost,
+        "energy_J": evaluation.energy_j,
+        "delay_s": evaluation.delay_s,
+        "unfinished_bits": evaluation.unfinished_bits,
+        "uav_energy_J": evaluation.uav_energy_j,
+    }
+    for kind in VIOLATION_KINDS:
+        row[f"violations_{kind}"] = evaluation.violations[kind].slots
+    row["feasible"] = evaluation.feasible
+    row["num_slots"] = evaluation.num_slots
+    return row
+
+
+def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
+    """Run one cell: build its scenario, run its method, judge the plan with `evaluate`."""
+    base = scenario_from_mapping(tomllib.loads(scenario_toml), "study scenario")
+    scenario = cell.scenario(base)
+    try:
+        method = METHODS[cell.method]
+    except KeyError:
+        raise ValueError(
+            f"method {cell.method!r} is not known; allowed: {', '.join(METHODS)}"
+        ) from None
+    settings = config.get("methods", {}).get(cell.method, {})
+    run = method(scenario, cell.scheme, cell.seed, settings)
+    judged_scheme = "noma" if cell.scheme == "none" else cell.scheme
+    evaluation = evaluate(scenario, run.plan, judged_scheme)
+    row = cell.describe()
+    row.update(evaluation_row(evaluation))
+    row["solve_time_s"] = run.solve_time_s
+    row["decision_time_us"] = run.decision_time_us
+    buffer = io.StringIO()
+    run.plan.to_frame().to_csv(buffer, index=False)
+    return CellResult(row=row, files={"plan.csv": buffer.getvalue(), **run.files})

@@ -1,0 +1,105 @@
+"""`scale`: cost and runtime of the optimiser and the agent as the system grows.
+
+Two sweeps on one grid: the number of users K (seeded random layouts of K users, every other
+parameter the scenario's) and the UAV's energy budget E_S^max - E_S^min (the paper's layout).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from model.atomic import atomic_path
+from model.scenario import Scenario
+from studies.grid import Cell, prepare_study_dir, run_grid
+from studies.methods import run_cell
+from studies.presets import method_settings
+from studies.tables import write_csv
+
+__all__ = ["run_scale", "scale_cells"]
+
+USERS = {"quick": (2, 4), "default": (2, 4, 6, 8, 10), "paper": (2, 4, 6, 8, 10)}
+BUDGETS_J = {
+    "quick": (15e3, 20e3),
+    "default": (10e3, 15e3, 20e3, 30e3),
+    "paper": (10e3, 15e3, 20e3, 30e3),
+}
+
+
+def scale_cells(preset: str, methods, scheme: str = "noma") -> list[Cell]:
+    """K on random layout 0, and the energy budget on the paper's layout."""
+    cells = [
+        Cell(method, scheme, "random-0", 0, (("num_users", k),))
+        for method in methods
+        for k in USERS[preset]
+    ]
+    cells += [
+        Cell(method, scheme, "paper", 0, (("uav_energy_budget_j", budget),))
+        for method in methods
+        for budget in BUDGETS_J[preset]
+    ]
+    return cells
+
+
+def _draw(study: Path, runs: pd.DataFrame) -> None:
+    figure, axes = plt.subplots(2, 2, figsize=(10, 7))
+    for column, (cost_axis, time_axis), unit in (
+        ("num_users", axes[:, 0], 1.0),
+        ("uav_energy_budget_j", axes[:, 1], 1e3),
+    ):
+        sweep = runs.dropna(subset=[column])
+        for method, members in sweep.groupby("method", sort=False):
+            members = members.sort_values(column)
+            x = members[column] / unit
+            cost_axis.plot(x, members["cost"], marker="o", label=method)
+            time_axis.plot(x, members["solve_time_s"], marker="o", label=method)
+        label = "users K" if column == "num_users" else "UAV energy budget (kJ)"
+        cost_axis.set(xlabel=label, ylabel="average cost U_c", yscale="log")
+        time_axis.set(xlabel=label, ylabel="solve / training time (s)", yscale="log")
+        cost_axis.legend(fontsize=8)
+    figure.tight_layout()
+    with atomic_path(study / "scale.png") as temporary:
+        figure.savefig(temporary, dpi=130, format="png")
+    plt.close(figure)
+
+
+def run_scale(
+    out_dir="results/scale",
+    scenario: Scenario | None = None,
+    preset: str = "default",
+    *,
+    methods=("sca", "ddpg"),
+    workers: int = 1,
+    backend: str = "local",
+    address: str | None = None,
+    progress: bool = True,
+    echo=print,
+) -> pd.DataFrame:
+    """Run (or resume) the scale study; writes ``scale.csv`` and ``scale.png``."""
+    scenario = Scenario() if scenario is None else scenario
+    config = {"study": "scale", "preset": preset, "methods": method_settings(preset, methods)}
+    study = prepare_study_dir(out_dir, scenario, config)
+    cells = scale_cells(preset, methods)
+    runs = pd.DataFrame(
+        run_grid(
+            cells,
+            run_cell,
+            study,
+            config,
+            workers=workers,
+            backend=backend,
+            address=address,
+            progress=progress,
+            description="scale",
+        )
+    )
+    _draw(study, runs)
+    write_csv(runs, study / "scale.csv")
+    echo(f"wrote {study / 'scale.csv'} and {study / 'scale.png'}")
+    return runs

@@ -1,0 +1,93 @@
+"""Tables of a study: written atomically, summarised with confidence intervals, printed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from model.atomic import atomic_path
+
+__all__ = ["format_table", "summarize_runs", "write_csv"]
+
+SUMMARY_METRICS = (
+    "cost",
+    "energy_J",
+    "delay_s",
+    "unfinished_bits",
+    "uav_energy_J",
+    "solve_time_s",
+    "decision_time_us",
+)
+
+
+def write_csv(table: pd.DataFrame, path) -> None:
+    """Write a table as CSV in one rename: readers never see half a file."""
+    with atomic_path(path) as temporary:
+        table.to_csv(temporary, index=False)
+
+
+def _interval(values: np.ndarray) -> tuple[float, float, float, float]:
+    """Mean, sample standard deviation and the two-sided 95% Student-t interval."""
+    values = values[~np.isnan(values)]
+    n = values.size
+    if n == 0:
+        return (math.nan,) * 4
+    mean = float(values.mean())
+    if n == 1:
+        return mean, math.nan, math.nan, math.nan
+    std = float(values.std(ddof=1))
+    half = float(stats.t.ppf(0.975, n - 1)) * std / math.sqrt(n)
+    return mean, std, mean - half, mean + half
+
+
+def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFrame:
+    """Per method and scheme: mean, std and 95% CI of each metric over layouts and seeds.
+
+    `cost_ratio_to_best` divides each group's mean cost by the lowest mean cost among the groups
+    whose every run is feasible (infeasible runs leave data unfinished or break a constraint, so
+    their cost is no achievement); `feasible_runs` says how many of the `runs` were feasible.
+    """
+    rows = []
+    violation_columns = [c for c in runs.columns if c.startswith("violations_")]
+    for keys, members in runs.groupby(list(group), sort=False):
+        row = dict(zip(group, keys, strict=True))
+        row["runs"] = len(members)
+        row["feasible_runs"] = int(members["feasible"].astype(bool).sum())
+        for metric in SUMMARY_METRICS:
+            mean, std, low, high = _interval(members[metric].to_numpy(dtype=float))
+            row[f"{metric}_mean"] = mean
+            row[f"{metric}_std"] = std
+            row[f"{metric}_ci95_low"] = low
+            row[f"{metric}_ci95_high"] = high
+        row["violation_slots_mean"] = float(members[violation_columns].sum(axis=1).mean())
+        rows.append(row)
+    summary = pd.DataFrame(rows)
+    feasible = summary["feasible_runs"] == summary["runs"]
+    best = summary.loc[feasible, "cost_mean"].min() if feasible.any() else math.nan
+    summary["cost_ratio_to_best"] = summary["cost_mean"] / best
+    return summary
+
+
+def format_table(summary: pd.DataFrame) -> str:
+    """The summary as a readable fixed-width table."""
+    lines = [
+        f"{'method':<14} {'scheme':<6} {'runs':>4} {'feasible':>8} {'cost mean':>10} "
+        f"{'95% CI':>21} {'x best':>7} {'delay s':>9} {'energy J':>9} {'viol.':>6} "
+        f"{'solve s':>9}"
+    ]
+    for row in summary.itertuples(index=False):
+        ci = (
+            f"[{row.cost_ci95_low:.4g}, {row.cost_ci95_high:.4g}]"
+            if not math.isnan(row.cost_ci95_low)
+            else "-"
+        )
+        lines.append(
+            f"{row.method:<14} {row.scheme:<6} {row.runs:>4} {row.feasible_runs:>8} "
+            f"{row.cost_mean:>10.4g} {ci:>21} {row.cost_ratio_to_best:>7.3g} "
+            f"{row.delay_s_mean:>9.4g} {row.energy_J_mean:>9.4g} "
+            f"{row.violation_slots_mean:>6.3g} {row.solve_time_s_mean:>9.3g}"
+        )
+    return "\n".join(lines)
