@@ -66,6 +66,45 @@ def distance_to_disk_m(position_m, centre_xy_m, radius_m, disk_altitude_m):
     return np.hypot(outside, position[..., 2] - disk_altitude_m)
 
 
+def distance_to_disk_gradient(position_m, centre_xy_m, radius_m, disk_altitude_m):
+    """Gradient of `distance_to_disk_m` with respect to the UAV position.
+
+    The disk at altitude z_E is a convex set, so the distance to it is a convex function of the
+    position; where it is positive its gradient is the unit vector from the disk's nearest point
+    to the position. The first-order expansion d(q0) + g(q0) . (q - q0) is then a lower bound of
+    d(q) for every q, which is what makes a linearised collision constraint conservative.
+
+    Parameters
+    ----------
+    position_m : array_like
+        UAV positions [x, y, z] in the last axis. [m]
+    centre_xy_m : array_like
+        Centre of the disk [x, y]. [m]
+    radius_m : float
+        Radius r_E of the disk. [m]
+    disk_altitude_m : float
+        Altitude z_E of the disk. [m]
+
+    Returns
+    -------
+    numpy.ndarray
+        The gradient, shape of `position_m`; zero on the disk itself (a subgradient). [1]
+    """
+    position = np.asarray(position_m, dtype=float)
+    offset_xy = position[..., :2] - np.asarray(centre_xy_m, dtype=float)
+    horizontal = np.hypot(offset_xy[..., 0], offset_xy[..., 1])
+    outside = np.maximum(horizontal - radius_m, 0.0)
+    vertical = position[..., 2] - disk_altitude_m
+    distance = np.hypot(outside, vertical)
+    # Safe denominators: where they are zero the numerators are zero too.
+    per_distance = np.divide(1.0, distance, out=np.zeros_like(distance), where=distance > 0.0)
+    radial = np.divide(outside, horizontal, out=np.zeros_like(horizontal), where=horizontal > 0.0)
+    gradient = np.empty_like(position)
+    gradient[..., :2] = offset_xy * (radial * per_distance)[..., None]
+    gradient[..., 2] = vertical * per_distance
+    return gradient
+
+
 def spherical_step_m(position_m, speed_mps, polar_rad, azimuth_rad, slot_s):
     """Next UAV position from its speed and direction in spherical coordinates.
 

@@ -1,6 +1,8 @@
-"""Simple plan generators: the all-local baseline and a feasible fly-and-serve heuristic.
+"""Simple plan generators: the all-local baseline and two feasible heuristics.
 
-Both return a `model.plan.Plan` and compute nothing of the physics themselves: whatever they need
+`fly_and_serve_plan` visits the users one by one; `shared_hover_plan` hovers where the users left
+finish soonest together, which suits TDMA (every user transmits in its own share of each slot).
+All return a `model.plan.Plan` and compute nothing of the physics themselves: whatever they need
 to know about a slot they ask the model (`slot_flows`, `slot_transition`).
 """
 
@@ -10,11 +12,13 @@ import math
 
 import numpy as np
 
+from model.computing import local_bits
 from model.geometry import distance_to_disk_m, horizontal_distance_m
 from model.plan import Plan
+from model.propulsion import propulsion_power_w
 from model.transition import check_scheme, initial_state, layout, slot_flows, slot_transition
 
-__all__ = ["NoFeasiblePlanError", "fly_and_serve_plan", "local_plan"]
+__all__ = ["NoFeasiblePlanError", "fly_and_serve_plan", "local_plan", "shared_hover_plan"]
 
 
 class NoFeasiblePlanError(RuntimeError):
@@ -130,3 +134,106 @@ def _secure_transmitters(scenario, layout_, state, next_position, cpu, scheme) -
         else:
             break
     return power
+
+
+# Hover candidates of `shared_hover_plan` lie on a grid of this spacing, at Z_min and Z_max. [m]
+GRID_SPACING_M = 25.0
+
+
+def shared_hover_plan(scenario, scheme: str = "noma", max_slots: int | None = None) -> Plan:
+    """Hover where the users still holding data finish soonest together; move on as they finish.
+
+    Each time the set of users with data changes, the UAV picks, among grid points at Z_min and
+    Z_max that keep d_min from the eavesdropper's disk, the one minimising the slots to fly there
+    plus the slots the slowest remaining user then needs (alone at P_max and F_max, by the
+    model's rates), and flies there at full speed. In every slot the largest set of users found
+    greedily transmits at P_max (drop the one furthest below R_min^sec, or the smallest
+    offloader when the UAV's CPU is exceeded) and everyone computes at F_max.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    scheme : {"noma", "tdma"}
+    max_slots : int, optional
+        Give up after this many slots; by default the slots the energy budget lasts at the most
+        economical speed.
+
+    Raises
+    ------
+    NoFeasiblePlanError
+        If no grid point keeps d_min from the eavesdropper's disk.
+    """
+    s = scenario
+    layout_ = layout(s)
+    points = _hover_candidates(s)
+    if points.shape[0] == 0:
+        raise NoFeasiblePlanError(
+            f"no hover point on the {GRID_SPACING_M:g} m grid keeps d_min = "
+            f"{s.min_eve_distance_m} m from the eavesdropper's disk"
+        )
+    if max_slots is None:
+        cheapest = float(np.min(propulsion_power_w(np.linspace(0.0, s.max_speed_mps, 201), s)))
+        max_slots = int(s.uav_energy_budget_j / (cheapest * s.slot_s))
+    bits_alone = _bits_alone_per_slot(s, layout_, points, scheme)
+    bits_locally = local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
+    max_step = s.max_speed_mps * s.slot_s
+    cpu = np.full(s.num_users, s.max_user_cpu_hz)
+
+    state = initial_state(s)
+    positions, powers, cpus = [state.position_m], [], []
+    target, served = None, None
+    while (state.remaining_bits > 0.0).any() and len(powers) < max_slots:
+        holding = state.remaining_bits > 0.0
+        if served is None or not np.array_equal(holding, served):
+            served = holding
+            fly_slots = np.ceil(np.linalg.norm(points - state.position_m, axis=1) / max_step)
+            finish_slots = np.where(
+                holding, state.remaining_bits / (bits_alone + bits_locally), 0.0
+            ).max(axis=1)
+            target = points[int(np.argmin(fly_slots + finish_slots))]
+        offset = target - state.position_m
+        distance = float(np.linalg.norm(offset))
+        there = (
+            target if distance <= max_step else state.position_m + offset * (max_step / distance)
+        )
+        power = _secure_transmitters(s, layout_, state, there, cpu, scheme)
+        state = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme).state
+        positions.append(state.position_m)
+        powers.append(power)
+        cpus.append(cpu)
+    return Plan(np.array(positions), np.array(powers), np.array(cpus))
+
+
+def _hover_candidates(scenario) -> np.ndarray:
+    """Grid points at Z_min and Z_max (distinct) that keep d_min from the disk, (M, 3). [m]"""
+    s = scenario
+    xs = np.arange(0.0, s.area_m[0] + 1e-9, GRID_SPACING_M)
+    ys = np.arange(0.0, s.area_m[1] + 1e-9, GRID_SPACING_M)
+    grid_x, grid_y = np.meshgrid(xs, ys)
+    layers = []
+    for altitude in sorted({s.min_altitude_m, s.max_altitude_m}):
+        points = np.column_stack([grid_x.ravel(), grid_y.ravel(), np.full(grid_x.size, altitude)])
+        gap = distance_to_disk_m(points, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+        # A little more than d_min, so a hover point is never on the bound itself.
+        layers.append(points[gap >= s.min_eve_distance_m * (1.0 + 1e-3)])
+    return np.vstack(layers)
+
+
+def _bits_alone_per_slot(scenario, layout_, points, scheme) -> np.ndarray:
+    """(M, K) bits each user offloads in a slot at each point alone at P_max (0 if insecure)."""
+    s = scenario
+    k, m = s.num_users, points.shape[0]
+    positions = np.repeat(points[:, None, :], k, axis=1)  # (M, K, 3): one slot per user alone
+    alone = np.broadcast_to(np.eye(k) * s.max_tx_power_w, (m, k, k))
+    flows = slot_flows(
+        s,
+        layout_,
+        positions,
+        positions,
+        alone,
+        np.zeros((m, k, k)),
+        True,
+        alone > 0.0,
+        scheme=scheme,
+    )
+    return flows.offloaded_bits[:, np.arange(k), np.arange(k)]

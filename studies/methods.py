@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib.util
 import io
 import math
+import statistics
 import time
 import tomllib
 from collections.abc import Callable
@@ -57,9 +58,61 @@ def _fly_and_serve(scenario: Scenario, scheme: str, seed: int, settings: dict) -
     return MethodRun(plan, time.perf_counter() - start)
 
 
+# The paper's networks (Section IV-A) for the peers, so that only the algorithm differs.
+PAPER_HIDDEN_LAYERS = [64, 128, 256, 256, 128, 64]
+
+
+def _stable_baselines_peer(algorithm: str) -> MethodFunction:
+    """A stable-baselines3 peer (TD3 or SAC) trained on uavmec's environment.
+
+    Shared with the DDPG agent: the environment, the networks, the replay buffer size, the batch,
+    the discount and the number of environment steps; the algorithm's own settings (learning
+    rate, target smoothing, policy delay, entropy tuning) are stable-baselines3's defaults. The
+    plan is the trained policy's deterministic episode.
+    """
+
+    def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+        import stable_baselines3
+        import torch
+
+        from drl.env import UavMecEnv
+
+        torch.manual_seed(seed)
+        env = UavMecEnv(scenario, scheme, max_slots=settings.get("max_slots", 400))
+        agent = getattr(stable_baselines3, algorithm)(
+            "MlpPolicy",
+            env,
+            buffer_size=10_000,
+            batch_size=128,
+            gamma=0.99,
+            learning_starts=settings.get("learning_starts", 128),
+            policy_kwargs={"net_arch": PAPER_HIDDEN_LAYERS},
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
+        start = time.perf_counter()
+        agent.learn(total_timesteps=settings["timesteps"])
+        training_s = time.perf_counter() - start
+        observation, _ = env.reset(seed=seed)
+        decision_s = []
+        finished = False
+        while not finished:
+            tick = time.perf_counter()
+            action, _ = agent.predict(observation, deterministic=True)
+            decision_s.append(time.perf_counter() - tick)
+            observation, _, terminated, truncated, _ = env.step(action)
+            finished = terminated or truncated
+        return MethodRun(env.export_plan(), training_s, 1e6 * statistics.median(decision_s))
+
+    return run
+
+
 METHODS: dict[str, MethodFunction] = {
     "local": _local,
     "fly-and-serve": _fly_and_serve,
+    "td3": _stable_baselines_peer("TD3"),
+    "sac": _stable_baselines_peer("SAC"),
 }
 
 

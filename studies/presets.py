@@ -13,14 +13,20 @@ METHOD_SETTINGS: dict[str, dict[str, dict]] = {
     "quick": {
         "local": {},
         "fly-and-serve": {},
+        "td3": {"timesteps": 300, "max_slots": 60},
+        "sac": {"timesteps": 300, "max_slots": 60},
     },
     "default": {
         "local": {},
         "fly-and-serve": {},
+        "td3": {"timesteps": 20_000},
+        "sac": {"timesteps": 20_000},
     },
     "paper": {
         "local": {},
         "fly-and-serve": {},
+        "td3": {"timesteps": 250_000},
+        "sac": {"timesteps": 250_000},
     },
 }
 

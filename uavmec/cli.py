@@ -372,5 +372,179 @@ def study_security(study_dir, samples, seed, out_dir) -> None:
     _run_study(run_security, study_dir=study_dir, out_dir=out_dir, samples=samples, seed=seed)
 
 
+# --- the DDPG agent ---------------------------------------------------------------------------
+@main.command("train")
+@SCENARIO_OPTION
+@SCHEME_OPTION
+@click.option(
+    "--episodes",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Training episodes (default: Table IV's 1000; with --resume, the run's).",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the whole run.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Run directory: checkpoint.pt, policy.pt, log.csv (default: runs/ddpg-SCHEME-seedS).",
+)
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Torch CPU threads (default: torch's; the log is reproducible per thread count).",
+)
+@click.pass_context
+def train_command(
+    context: click.Context,
+    scenario_file: Path | None,
+    scheme: str,
+    episodes: int | None,
+    seed: int,
+    out_dir: Path | None,
+    resume: bool,
+    device: str,
+    threads: int | None,
+) -> None:
+    """Train the DDPG-based TDRA agent (Section III); print its greedy plan's evaluation.
+
+    With --resume the run's own scenario, scheme and seed are used unless given.
+    """
+    import dataclasses
+
+    import torch
+
+    from drl.ddpg import DDPGConfig, TrainingDivergedError, greedy_plan, run_settings, train
+
+    if device == "cuda" and not torch.cuda.is_available():
+        raise click.ClickException("--device cuda: no CUDA device is available here")
+    if threads is not None:
+        torch.set_num_threads(threads)
+    out = out_dir if out_dir is not None else Path(f"runs/ddpg-{scheme}-seed{seed}")
+    given = {
+        name: context.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
+        for name in ("scheme", "seed")
+    }
+    try:
+        if resume:
+            run_scenario, run_scheme, config = run_settings(out)
+            resolved = run_scenario if scenario_file is None else read_scenario(scenario_file)
+            scheme = scheme if given["scheme"] else run_scheme
+            config = dataclasses.replace(
+                config,
+                episodes=config.episodes if episodes is None else episodes,
+                seed=seed if given["seed"] else config.seed,
+                device=device,
+            )
+        else:
+            resolved = read_scenario(scenario_file)
+            config = DDPGConfig(
+                episodes=DDPGConfig().episodes if episodes is None else episodes,
+                seed=seed,
+                device=device,
+            )
+        run = train(resolved, scheme, config, out, resume=resume)
+    except (TrainingDivergedError, FileExistsError, FileNotFoundError, ValueError) as error:
+        raise click.ClickException(str(error)) from None
+    click.echo(
+        f"trained {run.episodes} episodes ({run.steps} steps) in {out}: "
+        f"{run.checkpoint_path.name}, {run.policy_path.name}, {run.log_path.name}"
+    )
+    plan = greedy_plan(run.agent)
+    click.echo(format_evaluation(evaluate(resolved, plan, scheme), resolved, "greedy policy"))
+
+
+@main.command("rollout")
+@click.argument("checkpoint", type=click.Path(exists=True, path_type=Path))
+@SCENARIO_OPTION
+@PLAN_OUTPUT_OPTION
+def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) -> None:
+    """Fly a trained policy (a *.pt file or run directory) greedily, in its scheme: write the
+    episode as a plan, then evaluate and summarise it.
+
+    The scenario is the one the policy was trained on unless --scenario is given.
+    """
+    from drl.ddpg import greedy_plan, load_agent
+
+    try:
+        agent = load_agent(checkpoint)
+        resolved = agent.scenario if scenario_file is None else read_scenario(scenario_file)
+        plan = greedy_plan(agent, resolved)
+    except (OSError, ValueError, RuntimeError) as error:
+        raise click.ClickException(f"{checkpoint}: {error}") from None
+    _write_plan(plan, output)
+    click.echo(format_evaluation(evaluate(resolved, plan, agent.scheme), resolved, str(output)))
+
+
+# --- optimize ---------------------------------------------------------------------------------
+@main.command("optimize")
+@SCENARIO_OPTION
+@SCHEME_OPTION
+@PLAN_OUTPUT_OPTION
+@click.option(
+    "--history",
+    "history_file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the optimiser's record of every step (CSV).",
+)
+@click.option(
+    "--max-iter",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Most BCD rounds [default: SCASettings' 20].",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the window grid.")
+def optimize_command(
+    scenario_file: Path | None,
+    scheme: str,
+    output: Path,
+    history_file: Path | None,
+    max_iter: int | None,
+    seed: int,
+) -> None:
+    """SCA/BCD optimiser: improve a feasible heuristic plan over power, CPU and trajectory.
+
+    Prints a line per round (true cost, worst violation among the round's candidates), then
+    writes the best plan found and evaluates it.
+    """
+    import logging
+
+    from solvers.sca import NoFeasiblePlanError, SCASettings, optimize
+
+    resolved = read_scenario(scenario_file)
+    limits = {} if max_iter is None else {"max_iter": max_iter}
+    settings = SCASettings(seed=seed, **limits)
+    # The optimiser logs a line per round; show them on stderr while it runs.
+    progress = logging.getLogger("solvers.sca")
+    handler = logging.StreamHandler(sys.stderr)
+    progress.addHandler(handler)
+    level = progress.level
+    progress.setLevel(logging.INFO)
+    try:
+        result = optimize(resolved, scheme, settings)
+    except NoFeasiblePlanError as error:
+        raise click.ClickException(str(error)) from None
+    finally:
+        progress.removeHandler(handler)
+        progress.setLevel(level)
+    _write_plan(result.plan, output)
+    if history_file is not None:
+        result.write_history(history_file)
+        click.echo(f"wrote {history_file} ({len(result.history)} records)")
+    timings = result.timings
+    click.echo(
+        f"started from {result.start_method} (cost {result.start_cost:.6g}); {result.iterations} "
+        f"round(s), {result.stop_reason}; {timings.total_s:.3g} s ({timings.solves} solves: "
+        f"solver {timings.solver_s:.3g} s, cvxpy {timings.cvxpy_s:.3g} s, one-off compilation "
+        f"{timings.compile_s:.3g} s)"
+    )
+    click.echo(format_evaluation(result.evaluation, resolved, str(output)))
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

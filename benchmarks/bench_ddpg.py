@@ -1,0 +1,294 @@
+"""Training throughput of uavmec's DDPG against stable-baselines3's, and the floor under it.
+
+    python benchmarks/bench_ddpg.py [--steps 1500] [--threads 1 2]
+
+Side by side in one run, on the same environment (the paper's scenario, NOMA) with the same
+networks (64-128-256-256-128-64, ReLU), buffer (10 000), batch (128), learning start (128) and
+one gradient step per environment step, for each torch thread count:
+
+- training throughput in environment steps per second of `drl.ddpg.train` and of
+  `stable_baselines3.DDPG.learn`, each timed over the same number of steps once learning runs
+  (after about one episode), in a fresh process per measurement (the target is >= 1.5x
+  stable-baselines3's at the same thread count), and, for reference, stable-baselines3 with
+  subnormal floats flushed to zero as uavmec's update runs;
+- the floor: FLOPs of one training step over the GEMM throughput measured on the step's own
+  matrix shapes, beside the measured step time (target: within 1.5x of the floor);
+- the breakdown of uavmec's step into its update and its collect-and-store part;
+- the greedy policy's decision latency per slot (target <= 200 us);
+- the paper's budget (1000 episodes) extrapolated from the measured rate and episode length.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import multiprocessing
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from drl.ddpg import LOG_FILE, DDPGAgent, DDPGConfig, ReplayBuffer, train
+from drl.env import UavMecEnv, action_size, observation_size
+from model.scenario import Scenario
+
+HIDDEN = (64, 128, 256, 256, 128, 64)
+BATCH = 128
+PAPER_EPISODES = 1000
+WARM_UP_STEPS = 250  # about one episode: past the 128 steps before learning starts
+
+
+# --- FLOPs and the floor ----------------------------------------------------------------------
+def layer_sizes(num_users: int) -> tuple[list[int], list[int]]:
+    """The actor's and the critic's layer widths, input to output."""
+    obs, act = observation_size(num_users), action_size(num_users)
+    return [obs, *HIDDEN, act], [obs + act, *HIDDEN, 1]
+
+
+def step_gemms(num_users: int, *, critic_weight_grads_in_actor_step: bool) -> list[tuple]:
+    """The matrix products (m, k, n) of one DDPG training step on a batch.
+
+    Forward of layer in -> out: (B, in) x (in, out); its weight gradient (out, B) x (B, in); its
+    input gradient (B, out) x (out, in), not needed for a network's first layer unless the
+    gradient with respect to the input is the point (the critic's, for the actor's step).
+    """
+    actor, critic = layer_sizes(num_users)
+
+    def forward(sizes):
+        return [(BATCH, i, o) for i, o in itertools.pairwise(sizes)]
+
+    def weight_grads(sizes):
+        return [(o, BATCH, i) for i, o in itertools.pairwise(sizes)]
+
+    def input_grads(sizes, first_layer: bool):
+        pairs = list(itertools.pairwise(sizes))
+        return [(BATCH, o, i) for i, o in (pairs if first_layer else pairs[1:])]
+
+    gemms = forward(actor) + forward(critic)  # the target y: mu'(s'), Q'(s', mu'(s'))
+    gemms += forward(critic) + weight_grads(critic) + input_grads(critic, False)  # critic step
+    gemms += forward(actor) + forward(critic) + input_grads(critic, True)  # actor step ...
+    if critic_weight_grads_in_actor_step:  # ... as autograd does it by default
+        gemms += weight_grads(critic)
+    gemms += weight_grads(actor) + input_grads(actor, False)
+    return gemms
+
+
+def gemm_flops(gemms) -> float:
+    return float(sum(2 * m * k * n for m, k, n in gemms))
+
+
+def measured_gemm_seconds(gemms, repeat: int = 50) -> float:
+    """Time of the step's matrix products back to back, each on its own preallocated operands."""
+    operands = [(torch.rand(m, k), torch.rand(k, n), torch.empty(m, n)) for m, k, n in gemms]
+
+    def run():
+        for a, b, out in operands:
+            torch.mm(a, b, out=out)
+
+    for _ in range(5):
+        run()
+    timings = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        run()
+        timings.append(time.perf_counter() - start)
+    return statistics.median(timings)
+
+
+# --- throughput ---------------------------------------------------------------------------------
+def uavmec_rate(steps: int, seed: int = 0) -> tuple[float, float]:
+    """Steps per second of `drl.ddpg.train` after its first episode, and the mean episode length.
+
+    The clock runs from the end of the first episode (learning has started) to the end of the
+    episode that reaches `steps` more; per-episode work (evaluation, log, checkpoints) counts.
+    """
+    config = DDPGConfig(episodes=10**6, seed=seed)
+    marks: list[tuple[float, int]] = []
+
+    def mark(row: dict) -> bool:  # stops the run once `steps` steps are timed
+        taken = (marks[-1][1] if marks else 0) + int(row["steps"])
+        marks.append((time.perf_counter(), taken))
+        return taken - marks[0][1] < steps
+
+    with tempfile.TemporaryDirectory() as directory:
+        out = Path(directory) / "run"
+        train(Scenario(), "noma", config, out, progress=False, callback=mark)
+        episode_steps = float(pd.read_csv(out / LOG_FILE)["steps"].mean())
+    (start, first), (end, last) = marks[0], marks[-1]
+    return (last - first) / (end - start), episode_steps
+
+
+def stable_baselines3_rate(steps: int, *, flush_denormal: bool, seed: int = 0) -> float:
+    """Steps per second of stable-baselines3's DDPG.learn on the same problem, after a warm-up."""
+    from stable_baselines3 import DDPG
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    if flush_denormal:  # before any torch work, so that torch's worker threads flush too
+        torch.set_flush_denormal(True)
+    env = UavMecEnv(Scenario(), "noma")
+    k = action_size(Scenario().num_users)
+    model = DDPG(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-4,
+        buffer_size=10_000,
+        learning_starts=BATCH,
+        batch_size=BATCH,
+        tau=0.001,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=NormalActionNoise(np.zeros(k), np.full(k, 0.3)),
+        policy_kwargs={"net_arch": list(HIDDEN), "activation_fn": torch.nn.ReLU},
+        seed=seed,
+        device="cpu",
+    )
+    model.learn(total_timesteps=WARM_UP_STEPS)  # past learning_starts, as uavmec's first episode
+    start = time.perf_counter()
+    model.learn(total_timesteps=steps, reset_num_timesteps=False)
+    rate = steps / (time.perf_counter() - start)
+    torch.set_flush_denormal(False)
+    return rate
+
+
+def update_and_collect_ms(repeat: int = 300) -> tuple[float, float]:
+    """Median time of one update and of one collect-and-store step, in milliseconds."""
+    scenario = Scenario()
+    k = scenario.num_users
+    torch.manual_seed(0)
+    agent = DDPGAgent(observation_size(k), action_size(k), DDPGConfig())
+    buffer = ReplayBuffer(10_000, observation_size(k), action_size(k), np.random.default_rng(0))
+    env = UavMecEnv(scenario)
+    rng = np.random.default_rng(1)
+    observation, _ = env.reset()
+
+    def collect():
+        nonlocal observation
+        action = agent.explore(observation, 0.3, rng)
+        next_observation, reward, terminated, truncated, _ = env.step(action)
+        buffer.add(observation, action, reward, next_observation, terminated)
+        observation = env.reset()[0] if terminated or truncated else next_observation
+
+    for _ in range(1000):
+        collect()
+        agent.update(buffer.sample(BATCH))
+    update, collecting = [], []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        agent.update(buffer.sample(BATCH))
+        middle = time.perf_counter()
+        collect()
+        update.append(middle - start)
+        collecting.append(time.perf_counter() - middle)
+    return 1e3 * statistics.median(update), 1e3 * statistics.median(collecting)
+
+
+def greedy_latency_us(repeat: int = 3000) -> float:
+    """Median time of the greedy policy's decision for one slot (observation in, action out)."""
+    k = Scenario().num_users
+    agent = DDPGAgent(observation_size(k), action_size(k), DDPGConfig())
+    observation, _ = UavMecEnv().reset()
+    for _ in range(100):
+        agent.greedy_action(observation)
+    timings = []
+    for _ in range(repeat):
+        start = time.perf_counter_ns()
+        agent.greedy_action(observation)
+        timings.append(time.perf_counter_ns() - start)
+    return statistics.median(timings) / 1e3
+
+
+def measure(what: str, threads: int, steps: int):
+    """One measurement in this process: torch's threads are set before any torch work."""
+    torch.set_num_threads(threads)
+    # torch.optim's first optimiser imports torch._dynamo (seconds): not what is measured.
+    torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))])
+    if what == "uavmec":
+        return uavmec_rate(steps)
+    if what == "sb3":
+        return stable_baselines3_rate(steps, flush_denormal=False)
+    if what == "sb3-flushed":
+        return stable_baselines3_rate(steps, flush_denormal=True)
+    if what == "breakdown":
+        return update_and_collect_ms()
+    if what == "latency":
+        return greedy_latency_us()
+    if what == "gemm":
+        return measured_gemm_seconds(
+            step_gemms(Scenario().num_users, critic_weight_grads_in_actor_step=True)
+        )
+    raise ValueError(what)
+
+
+def in_fresh_process(pool, what: str, threads: int, steps: int, repeat: int):
+    """The median of `repeat` measurements, each in a fresh process.
+
+    torch keeps the worker threads it starts first, with the floating-point mode they were
+    started in, so each measurement gets a process of its own.
+    """
+    results = [pool.apply(measure, (what, threads, steps)) for _ in range(repeat)]
+    if isinstance(results[0], tuple):
+        return tuple(statistics.median(r[i] for r in results) for i in range(len(results[0])))
+    return statistics.median(results)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1500, help="training steps per measurement")
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--repeat", type=int, default=3, help="measurements per figure (median)")
+    args = parser.parse_args()
+    k = Scenario().num_users
+    ours_gemms = step_gemms(k, critic_weight_grads_in_actor_step=False)
+    full_gemms = step_gemms(k, critic_weight_grads_in_actor_step=True)
+    print(
+        f"one training step, batch {BATCH}: {gemm_flops(full_gemms) / 1e9:.3f} GFLOP as autograd "
+        f"computes it (stable-baselines3), {gemm_flops(ours_gemms) / 1e9:.3f} GFLOP in uavmec "
+        "(no critic weight gradients in the actor's step)"
+    )
+    context = multiprocessing.get_context("spawn")
+    for threads in args.threads:
+        with context.Pool(1, maxtasksperchild=1) as pool:
+            seconds, (ours, episode_steps), theirs, theirs_flushed, breakdown, latency_us = (
+                in_fresh_process(pool, what, threads, args.steps, args.repeat)
+                for what in ("gemm", "uavmec", "sb3", "sb3-flushed", "breakdown", "latency")
+            )
+        update_ms, collect_ms = breakdown
+        throughput = gemm_flops(full_gemms) / seconds
+        floor_full_ms = 1e3 * seconds
+        floor_ours_ms = 1e3 * gemm_flops(ours_gemms) / throughput
+        step_ms = 1e3 / ours
+        budget_h = PAPER_EPISODES * episode_steps / ours / 3600
+        print(f"\n--- {threads} torch thread(s), medians of {args.repeat} fresh processes ---")
+        print(f"GEMM throughput on the step's shapes      {throughput / 1e9:7.1f} GFLOP/s")
+        print(
+            f"floor (FLOPs / throughput)                {floor_full_ms:7.2f} ms (0.42 GFLOP), "
+            f"{floor_ours_ms:.2f} ms (uavmec's GFLOP)"
+        )
+        print(f"uavmec DDPG                               {ours:7.1f} steps/s")
+        print(f"stable-baselines3 DDPG                    {theirs:7.1f} steps/s")
+        print(f"stable-baselines3 DDPG, denormals flushed {theirs_flushed:7.1f} steps/s")
+        print(f"speed-up over stable-baselines3           {ours / theirs:7.2f}x (target >= 1.5x)")
+        print(
+            f"uavmec step time                          {step_ms:7.2f} ms = "
+            f"{step_ms / floor_full_ms:.2f}x the floor of 0.42 GFLOP, "
+            f"{step_ms / floor_ours_ms:.2f}x that of uavmec's (target <= 1.5x)"
+        )
+        print(
+            f"  of which the update                     {update_ms:7.2f} ms "
+            f"({update_ms / floor_ours_ms:.2f}x uavmec's floor)"
+        )
+        print(f"  of which collect and store              {collect_ms:7.2f} ms")
+        print(f"greedy decision per slot                  {latency_us:7.1f} us (target <= 200 us)")
+        print(
+            f"paper budget, {PAPER_EPISODES} episodes x {episode_steps:.0f} slots  "
+            f"{budget_h:7.2f} h at this rate"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,382 @@
+"""The MDP of Section III-A as a gymnasium environment over the shared model.
+
+Every slot is one call of `model.transition.slot_transition`; the environment scales the agent's
+action into a decision, keeps the UAV inside its flight box, forms the observation and the reward,
+and keeps the episode's slots so that it can hand the episode over as a `model.plan.Plan` and
+report the episode's figures with `model.evaluate.summarize`, exactly as `evaluate` judges that
+plan. It computes no physics of its own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from model.channel import ground_to_air_gain
+from model.evaluate import Evaluation, Rollout, summarize
+from model.geometry import spherical_step_m
+from model.plan import Plan
+from model.rates import rate_bps, uav_sinr
+from model.scenario import Scenario, random_users
+from model.transition import (
+    SlotFlows,
+    SlotState,
+    SlotViolations,
+    check_scheme,
+    initial_state,
+    layout,
+    slot_transition,
+)
+
+__all__ = [
+    "DEFAULT_MAX_SLOTS",
+    "ENV_ID",
+    "SILENCE_THRESHOLD",
+    "UavMecEnv",
+    "action_size",
+    "observation_size",
+]
+
+ENV_ID = "uavmec/UavMec-v0"
+
+# The time limit of an episode. The energy budget lasts at most ~318 slots (20 kJ at the most
+# economical 126 W), so at the defaults an episode ends by termination; the limit is a safety net
+# for other scenarios and the way to get short episodes.
+DEFAULT_MAX_SLOTS = 400
+
+# MODEL.md rule 2: a sigmoid never gives exactly 0, so a power action below this fraction of the
+# range (p_k < 0.1 P_max = 10 mW at the defaults) is silence, p_k = 0. A user 100 m below the UAV
+# still reaches ~10 Mbit/s at 10 mW, so the dead zone costs the policy no useful power level.
+SILENCE_THRESHOLD = 0.1
+
+# Section III's dimension expansion: q_S = (x, y, z) is repeated cyclically to 8 entries
+# (x, y, z, x, y, z, x, y) and E_S to 5, so that the UAV's state is not outweighed by the 2K user
+# entries in the first layer. Repetition adds no information the paper does not give.
+POSITION_EXPANSION = (0, 1, 2, 0, 1, 2, 0, 1)
+ENERGY_EXPANSION = 5
+
+
+def observation_size(num_users: int) -> int:
+    """Entries of the observation, 2K + 13 (the actor's input)."""
+    return len(POSITION_EXPANSION) + ENERGY_EXPANSION + 2 * num_users
+
+
+def action_size(num_users: int) -> int:
+    """Entries of the action, 3 + 2K."""
+    return 3 + 2 * num_users
+
+
+def peak_secrecy_rate_bps(scenario: Scenario, scheme: str) -> float:
+    """R^sec_max, the normaliser of the observed secrecy rates. [bit/s]
+
+    The rate of a lone user at P_max straight below the UAV at Z_min: the largest gain any
+    position gives, no interference, and no eavesdropper taken off, so no secrecy rate of the
+    scheme exceeds it.
+    """
+    gain = ground_to_air_gain(np.zeros(1), scenario.min_altitude_m, scenario)
+    noma = scheme == "noma"
+    sinr = uav_sinr(gain, np.full(1, scenario.max_tx_power_w), scenario.noise_at_uav_w, noma=noma)
+    time_share = 1.0 if noma else 1.0 / scenario.num_users
+    return float(rate_bps(sinr, scenario.bandwidth_hz, time_share)[0])
+
+
+class UavMecEnv(gym.Env):
+    """The UAV-MEC system of the paper as an MDP: one step is one slot of length delta_t.
+
+    The agent is the UAV: each slot it picks its velocity and every user's transmit power and
+    CPU frequency (Section III-A). The physics is `model.transition.slot_transition`.
+
+    ## Observation, Box(0, 1, (2K + 13,), float32)
+
+    | entries        | value                                   | normalised by        |
+    |----------------|-----------------------------------------|----------------------|
+    | 0-7            | q_S(n) = (x, y, z) as x, y, z, x, y, z, x, y | X_max, Y_max, Z_max |
+    | 8-12           | E_S(n) - E_S^min, five times            | E_S^max - E_S^min    |
+    | 13 .. 12+K     | R^sec_k of the slot just played (0 at reset) | R^sec_max         |
+    | 13+K .. 12+2K  | L_k(n), the data still to compute       | L_k(0)               |
+
+    R^sec_max is `peak_secrecy_rate_bps`; every entry is clipped to [0, 1] (only the energy can
+    leave it, by going negative in the last slot).
+
+    ## Action, Box(0, 1, (3 + 2K,), float32)
+
+    | entries       | decision                        | scaled to            |
+    |---------------|---------------------------------|----------------------|
+    | 0             | speed v(n)                      | [0, V_max]           |
+    | 1             | polar angle theta(n) from +z    | [0, pi]              |
+    | 2             | azimuth phi(n) from +x          | [0, 2 pi]            |
+    | 3 .. 2+K      | transmit power p_k(n)           | [0, P_max]; 0 below `silence_threshold` |
+    | 3+K .. 2+2K   | CPU frequency f_k(n)            | [0, F_max]           |
+
+    The UAV moves by eq. (x0)-(z0) (`model.geometry.spherical_step_m`) and is then projected onto
+    its flight box [0, X_max] x [0, Y_max] x [Z_min, Z_max]: a step that would leave the altitude
+    range or the area stops at its boundary. The projection never lengthens the step, so the
+    speed bound still holds; every slot in which it moved the UAV is flagged in `info`
+    (`clipped_altitude`, `clipped_area`). An action outside [0, 1] is clipped first.
+
+    ## Reward, r(n) = r_off(n) + r_p(n) - U_c(n) with Table IV's constants
+
+    - r_off = kappa_f sum_k vartheta_k L^off_k(n): kappa_f delta_t R^sec_k for each user with data
+      whose transmission is secure (MODEL.md rule 2: a transmission below R^sec_min is not
+      credited, so it earns nothing);
+    - r_p = -kappa_ac [collision avoidance broken] - kappa_rc [UAV CPU exceeded] - kappa_er, where
+      kappa_er = zeta sum_k L_k(n+1) in the slot that ends the episode by spending the UAV's
+      energy (eq. (conrew));
+    - U_c(n), the slot's share of the cost (eq. (AverCost)), from the model.
+
+    ## Episode end
+
+    Terminated when every user's data is done or the UAV's energy budget is spent (the energy left
+    after the slot is <= 0; that slot then breaks eq. (ESN) by its overrun, which `evaluate`
+    reports). Truncated after `max_slots` slots otherwise; a truncation is a time limit, so it
+    carries no penalty and an agent should bootstrap from the final observation.
+
+    ## Info
+
+    `slot` (n), `reward_offload`, `penalty_collision`, `penalty_uav_cpu`, `penalty_unfinished`,
+    `cost` (U_c(n)), `violates_<kind>` for each kind of `model.evaluate.VIOLATION_KINDS` (the
+    slot's constraint checks, as `evaluate` counts them), `clipped_altitude` and `clipped_area`.
+
+    Parameters
+    ----------
+    scenario : Scenario, optional
+        The system; the paper's by default.
+    scheme : {"noma", "tdma"}
+        NOMA at the UAV, or the TDMA benchmark of Section IV.
+    random_layout : bool
+        Draw the users anew at every reset (`model.scenario.random_users`, from the environment's
+        seeded generator) instead of using the scenario's layout.
+    max_slots : int
+        The time limit of an episode (see `DEFAULT_MAX_SLOTS`).
+    silence_threshold : float
+        Power actions below it are silence (see `SILENCE_THRESHOLD`).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+    def __init__(
+        self,
+        scenario: Scenario | None = None,
+        scheme: str = "noma",
+        *,
+        random_layout: bool = False,
+        max_slots: int = DEFAULT_MAX_SLOTS,
+        silence_threshold: float = SILENCE_THRESHOLD,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode = {render_mode!r}: this environment does not render")
+        if max_slots < 1:
+            raise ValueError(f"max_slots = {max_slots!r}; allowed: an integer >= 1")
+        if not 0.0 <= silence_threshold < 1.0:
+            raise ValueError(f"silence_threshold = {silence_threshold!r}; allowed: [0, 1)")
+        self.scenario = Scenario() if scenario is None else scenario
+        self.scheme = check_scheme(scheme)
+        self.random_layout = bool(random_layout)
+        self.max_slots = int(max_slots)
+        self.silence_threshold = float(silence_threshold)
+        self.render_mode = render_mode
+
+        s = self.scenario
+        k = s.num_users
+        self.observation_space = spaces.Box(0.0, 1.0, (observation_size(k),), np.float32)
+        self.action_space = spaces.Box(0.0, 1.0, (action_size(k),), np.float32)
+
+        # Action scaling of Section III-B: multiply by (V_max, pi, 2 pi, P_max, F_max).
+        self._power_scale = s.max_tx_power_w
+        self._cpu_scale = s.max_user_cpu_hz
+        self._motion_scale = np.array([s.max_speed_mps, math.pi, 2.0 * math.pi])
+        self._box_low = np.array([0.0, 0.0, s.min_altitude_m])
+        self._box_high = np.array([s.area_m[0], s.area_m[1], s.max_altitude_m])
+        # Observation normalisers of Section III-B.
+        self._position_scale = np.array([s.area_m[0], s.area_m[1], s.max_altitude_m])
+        self._secrecy_scale = peak_secrecy_rate_bps(s, self.scheme)
+
+        self.episode_scenario = s
+        self._layout = layout(s)
+        self._state: SlotState | None = None
+        self._slot = 0
+        self._episode: _EpisodeRecord | None = None
+
+    # --- gymnasium API ------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start a mission at q_S(0) with every task whole and the full energy budget.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds the environment's generator (used only by a random layout).
+        options : dict, optional
+            ``{"users_xy_m": (K, 2) array}`` fixes this episode's layout [m].
+        """
+        super().reset(seed=seed)
+        users = None if options is None else options.get("users_xy_m")
+        if users is None and self.random_layout:
+            users = random_users(self.scenario, self.np_random)
+        if users is None:
+            self.episode_scenario = self.scenario
+        else:
+            self.episode_scenario = dataclasses.replace(
+                self.scenario, users_xy_m=np.asarray(users, dtype=float)
+            )
+        self._layout = layout(self.episode_scenario)
+        self._state = initial_state(self.episode_scenario)
+        self._slot = 0
+        self._episode = _EpisodeRecord(self._state)
+        k = self.scenario.num_users
+        return self._observation(self._state, np.zeros(k)), {}
+
+    def step(self, action):
+        """Play one slot: scale the action, call the model's transition, score the slot."""
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        s = self.episode_scenario
+        k = s.num_users
+        a = np.clip(np.asarray(action, dtype=float), 0.0, 1.0)
+        speed, polar, azimuth = a[:3] * self._motion_scale
+        power_action = a[3 : 3 + k]
+        tx_power_w = np.where(
+            power_action < self.silence_threshold, 0.0, power_action * self._power_scale
+        )
+        cpu_hz = a[3 + k :] * self._cpu_scale
+
+        state = self._state
+        heading = spherical_step_m(state.position_m, speed, polar, azimuth, s.slot_s)
+        next_position = np.clip(heading, self._box_low, self._box_high)
+        clipped_altitude = bool(heading[2] != next_position[2])
+        clipped_area = bool(heading[0] != next_position[0] or heading[1] != next_position[1])
+
+        outcome = slot_transition(
+            s, self._layout, state, next_position, tx_power_w, cpu_hz, scheme=self.scheme
+        )
+        flows, violations = outcome.flows, outcome.flows.violations
+        self._state = outcome.state
+        self._slot += 1
+        self._episode.add(next_position, tx_power_w, cpu_hz, outcome)
+
+        all_done = not outcome.state.remaining_bits.any()
+        energy_spent = bool(outcome.state.uav_energy_left_j <= 0.0)
+        terminated = all_done or energy_spent
+        truncated = not terminated and self._slot >= self.max_slots
+
+        reward_offload = s.offload_reward_per_bit * float(np.add.reduce(flows.offloaded_bits))
+        collision = bool(violations.collision > 0.0)
+        uav_cpu = bool(violations.uav_cpu > 0.0)
+        penalty_collision = s.collision_penalty * collision
+        penalty_uav_cpu = s.uav_cpu_penalty * uav_cpu
+        penalty_unfinished = (
+            s.unfinished_penalty_per_bit * float(np.add.reduce(outcome.state.remaining_bits))
+            if energy_spent
+            else 0.0
+        )
+        cost = float(flows.cost)
+        reward = reward_offload - penalty_collision - penalty_uav_cpu - penalty_unfinished - cost
+
+        info = {
+            "slot": self._slot - 1,
+            "reward_offload": reward_offload,
+            "penalty_collision": penalty_collision,
+            "penalty_uav_cpu": penalty_uav_cpu,
+            "penalty_unfinished": penalty_unfinished,
+            "cost": cost,
+            "violates_speed": bool(violations.speed > 0.0),
+            "violates_altitude": bool(violations.altitude > 0.0),
+            "violates_collision": collision,
+            "violates_secrecy": bool(violations.secrecy.any()),
+            "violates_uav_cpu": uav_cpu,
+            "violates_uav_energy": bool(outcome.uav_energy_overrun_j > 0.0),
+            "violates_power": bool(violations.power.any()),
+            "violates_frequency": bool(violations.frequency.any()),
+            "clipped_altitude": clipped_altitude,
+            "clipped_area": clipped_area,
+        }
+        observation = self._observation(outcome.state, flows.secrecy_rate_bps)
+        return observation, reward, terminated, truncated, info
+
+    # --- the episode as a plan ----------------------------------------------------------------
+    def export_plan(self) -> Plan:
+        """The slots played since the last reset as a plan (judge it on `episode_scenario`)."""
+        episode = self._require_episode()
+        return Plan(
+            positions_m=np.array(episode.positions_m),
+            tx_power_w=np.array(episode.tx_power_w),
+            cpu_hz=np.array(episode.cpu_hz),
+        )
+
+    def episode_evaluation(self) -> Evaluation:
+        """The episode's figures: `evaluate` of `export_plan()`, computed from the played slots.
+
+        `model.evaluate.summarize` of the slots as they were played; since `evaluate` reproduces
+        sequential slot transitions to the bit, the two agree exactly.
+        """
+        episode = self._require_episode()
+        trace = Rollout(
+            plan=self.export_plan(),
+            flows=_stack_flows(episode.flows),
+            remaining_bits=np.array(episode.remaining_bits),
+            uav_energy_left_j=np.array(episode.uav_energy_left_j),
+            uav_energy_overrun_j=np.array(episode.uav_energy_overrun_j),
+            passes=1,
+        )
+        return summarize(self.episode_scenario, trace, self.scheme)
+
+    # --- helpers ------------------------------------------------------------------------------
+    def _observation(self, state: SlotState, secrecy_rate_bps) -> np.ndarray:
+        s = self.episode_scenario
+        k = s.num_users
+        position = state.position_m / self._position_scale
+        energy = state.uav_energy_left_j / s.uav_energy_budget_j
+        observation = np.empty(observation_size(k), dtype=np.float32)
+        observation[:8] = position[list(POSITION_EXPANSION)]
+        observation[8:13] = energy
+        observation[13 : 13 + k] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
+        observation[13 + k :] = state.remaining_bits / s.task_bits
+        return np.clip(observation, 0.0, 1.0, out=observation)
+
+    def _require_episode(self) -> _EpisodeRecord:
+        if self._episode is None or not self._episode.flows:
+            raise RuntimeError("no slot played since reset(): nothing to export")
+        return self._episode
+
+
+class _EpisodeRecord:
+    """The slots of the current episode, kept to export them as a plan and to summarise them."""
+
+    def __init__(self, start: SlotState) -> None:
+        self.positions_m = [start.position_m.copy()]
+        self.tx_power_w: list[np.ndarray] = []
+        self.cpu_hz: list[np.ndarray] = []
+        self.flows: list[SlotFlows] = []
+        self.remaining_bits = [start.remaining_bits.copy()]
+        self.uav_energy_left_j = [start.uav_energy_left_j]
+        self.uav_energy_overrun_j: list = []
+
+    def add(self, next_position_m, tx_power_w, cpu_hz, outcome) -> None:
+        self.positions_m.append(next_position_m)
+        self.tx_power_w.append(tx_power_w)
+        self.cpu_hz.append(cpu_hz)
+        self.flows.append(outcome.flows)
+        self.remaining_bits.append(outcome.state.remaining_bits)
+        self.uav_energy_left_j.append(outcome.state.uav_energy_left_j)
+        self.uav_energy_overrun_j.append(outcome.uav_energy_overrun_j)
+
+
+def _stack_flows(flows: list[SlotFlows]) -> SlotFlows:
+    """Slot-by-slot flows as one `SlotFlows` with a leading slot axis, as `rollout` returns."""
+    stacked = {
+        name: np.stack([getattr(slot, name) for slot in flows])
+        for name in SlotFlows._fields
+        if name != "violations"
+    }
+    stacked["violations"] = SlotViolations(
+        *(
+            np.stack([getattr(slot.violations, name) for slot in flows])
+            for name in SlotViolations._fields
+        )
+    )
+    return SlotFlows(**stacked)

@@ -1,0 +1,131 @@
+"""A feasible starting plan, and the early "no feasible plan" verdicts that name user and bound.
+
+The optimiser starts from the better (lower true cost) feasible plan of two heuristics:
+
+- `fly_and_serve_plan` (solvers.baselines): visit the users one by one and hover above each;
+- `shared_hover_plan` (solvers.baselines): hover where the users still holding data finish
+  soonest together, all of them transmitting at once (in their own shares with TDMA, where
+  nobody interferes), and move on as they finish. Fly-and-serve often runs out of UAV energy
+  with TDMA on random layouts, as one user's 1/K share makes every hover long; a shared hover
+  point serves all K shares at once.
+
+Before either, `check_secrecy_reachable` rules out a user whose secrecy rate cannot reach
+R_min^sec anywhere (and whose task local computing cannot finish while the UAV flies).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from model.channel import ground_to_air_gain
+from model.computing import local_bits
+from model.evaluate import Evaluation, evaluate
+from model.plan import Plan
+from model.propulsion import propulsion_power_w
+from model.rates import eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sinr
+from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
+
+__all__ = ["StartingPlan", "check_secrecy_reachable", "starting_plan"]
+
+
+class StartingPlan(NamedTuple):
+    method: str  # "fly-and-serve" or "shared-hover"
+    plan: Plan
+    evaluation: Evaluation
+
+
+def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
+    """Raise NoFeasiblePlanError for a user that can never transmit securely nor finish locally.
+
+    An upper bound of user k's secrecy rate anywhere: the UAV straight above it at Z_min (the
+    largest gain the model's channel gives), nobody interfering at S, and every other user at
+    P_max jamming the eavesdropper wherever the model lets it count (`eve_worst_case_sinr`).
+    If that bound is below R_min^sec no plan can offload any of k's data; the plan is then
+    infeasible unless k computes its task locally before the UAV, which serves throughout the
+    mission, runs out of energy (at most the budget over the lowest propulsion power).
+    """
+    s = scenario
+    noma = scheme == "noma"
+    share = 1.0 if noma else 1.0 / s.num_users
+    best_gain = ground_to_air_gain(0.0, s.min_altitude_m, s)
+    all_on = np.full(s.num_users, s.max_tx_power_w)
+    at_eve = rate_bps(
+        eve_worst_case_sinr(layout_.eve, all_on, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
+        s.bandwidth_hz,
+        share,
+    )
+    alone = rate_bps(
+        uav_sinr(best_gain, s.max_tx_power_w, s.noise_at_uav_w, noma=False), s.bandwidth_hz, share
+    )
+    best_secrecy = secrecy_rate_bps(alone, at_eve)
+    speeds = np.linspace(0.0, s.max_speed_mps, 201)
+    endurance_s = s.uav_energy_budget_j / float(np.min(propulsion_power_w(speeds, s)))
+    local_s = (
+        s.slot_s * s.task_bits / local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
+    )
+    unreachable = np.flatnonzero(best_secrecy < s.min_secrecy_rate_bps)
+    if local_s <= endurance_s or unreachable.size == 0:
+        return
+    user = int(unreachable[0])
+    others = ", ".join(str(u + 1) for u in unreachable[1:])
+    raise NoFeasiblePlanError(
+        f"user {user + 1}: its secrecy rate cannot reach R_min^sec = "
+        f"{s.min_secrecy_rate_bps:.4g} bit/s anywhere (at most {best_secrecy[user]:.4g} bit/s, "
+        f"with the UAV straight above it at Z_min and every other user jamming the "
+        f"eavesdropper), so the secrecy constraint (ratesec) forbids every transmission; and "
+        f"computing its {s.task_bits:.4g} bit locally takes {local_s:.4g} s, longer than the "
+        f"UAV's energy lasts ({endurance_s:.4g} s at best): no plan with the UAV serving "
+        f"throughout finishes its task (scheme {scheme})"
+        + (f"; the same holds for user(s) {others}" if others else "")
+    )
+
+
+def starting_plan(context) -> StartingPlan:
+    """The better feasible plan of the two heuristics; NoFeasiblePlanError if neither is."""
+    s, scheme = context.scenario, context.scheme
+    check_secrecy_reachable(s, context.layout, scheme)
+    candidates = []
+    for method, make in (
+        ("shared-hover", shared_hover_plan),
+        ("fly-and-serve", fly_and_serve_plan),
+    ):
+        try:
+            plan = make(s, scheme)
+        except NoFeasiblePlanError:
+            continue
+        candidates.append(StartingPlan(method, plan, evaluate(s, plan, scheme)))
+    feasible = [c for c in candidates if c.evaluation.feasible]
+    if feasible:
+        return min(feasible, key=lambda c: c.evaluation.cost)
+    if not candidates:
+        raise NoFeasiblePlanError(
+            f"no starting plan: every hover point is closer than d_min = {s.min_eve_distance_m} m "
+            "to the eavesdropper's disk"
+        )
+    raise NoFeasiblePlanError(_why_infeasible(s, min(candidates, key=_shortfall)))
+
+
+def _shortfall(candidate: StartingPlan) -> tuple[float, int]:
+    e = candidate.evaluation
+    return e.unfinished_bits, e.violation_slots
+
+
+def _why_infeasible(scenario, candidate: StartingPlan) -> str:
+    e = candidate.evaluation
+    left = [
+        f"user {user + 1} with {e.user_unfinished_bits[user]:.4g} bit unfinished"
+        for user in np.flatnonzero(e.user_unfinished_bits > 0.0)
+    ]
+    broken = [
+        f"{kind} broken in {report.slots} slot(s) (worst {report.worst:.4g} {report.unit})"
+        for kind, report in e.violations.items()
+        if report.slots
+    ]
+    return (
+        f"no feasible starting plan: the best heuristic ({candidate.method}, {e.num_slots} "
+        f"slots) leaves {', '.join(left) or 'no data unfinished'}"
+        + (f"; {', '.join(broken)}" if broken else "")
+        + f" (UAV energy {e.uav_energy_j:.6g} J of {scenario.uav_energy_budget_j:g} J)"
+    )

@@ -1,0 +1,289 @@
+"""The trajectory block: the UAV's positions over a window, the powers and CPUs fixed.
+
+A model of the rates inside a trust region. The secrecy rates depend on the UAV position
+through the probabilistic-LoS gain, for which there is no simple bound, so each scheduled
+user's rate is modelled as R0 + g . d - (c/2) |d|^2 where it is credited and must be secure, and
+R0 + g . d + (c/2) |d|^2 where the UAV is charged for it, with d = q_S(n) - q0_S(n) and g and the
+curvature margin c (a factor times the curvature at q0) from
+`surrogates.secrecy_rate_position_model`, inside a box |d| <= rho per coordinate. Without the
+margin the model overestimates the data wherever the rate is concave in the position, and with
+the users' completions left tight by the power block almost every step would leave one
+unfinished. The driver accepts a step only when the model's merit falls by at least
+`accept_ratio` of the fall this model predicts; on a rejection it halves rho and doubles the
+curvature factor, and where the model turns out much too cautious (the merit falls more than
+twice what it predicts) it halves the factor.
+
+The rest is exact or conservative: the speed bound eq. (eq:1a) is a second-order cone, the
+altitude bounds eq. (eq:1d) are linear, collision avoidance eq. (eq:1b) is the distance to the
+disk linearised from outside (a lower bound, `surrogates.collision_linearization`) and the
+propulsion energy is the upper bound of `surrogates.induced_slack_expansion`.
+
+The power block leaves many transmissions exactly at R_min^sec, and any move that lowers one of
+those rates breaks its secrecy; the driver therefore lets a step that the model rejects for
+secrecy alone raise the affected powers to the least secure ones (`schedule.restore_secrecy`)
+before it judges the step again.
+
+Positions are in units of V_max delta_t, the longest step, so the speed bound reads |step| <= 1.
+Slot s's rate depends on q_S(s) and its flight ends at q_S(s+1); a window moves q_S(s) ..
+q_S(s+W-1) for s >= 1 (q_S(0) is the scenario's) between the fixed q_S(s-1) and q_S(s+W).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cvxpy as cp
+import numpy as np
+
+from solvers.sca.margins import ROOM
+from solvers.sca.power import CUBE_SCALE, WindowRates, secrecy_floor, uav_cpu_cap
+from solvers.sca.surrogates import (
+    PropulsionBound,
+    collision_linearization,
+    induced_slack_expansion,
+    secrecy_rate_position_model,
+)
+from solvers.sca.window import (
+    ProgressParams,
+    ProgressVariables,
+    delivered_or_idle,
+    pad_rows,
+    progress_part,
+    progress_values,
+)
+
+__all__ = [
+    "TrajectoryParams",
+    "TrajectoryWindowProblem",
+    "build_trajectory_problem",
+    "trajectory_values",
+]
+
+# Speed bound of a segment past the plan's end, where the positions do not matter. [length unit]
+LOOSE_STEP = 1e3
+
+
+class TrajectoryParams(NamedTuple):
+    position_before: cp.Parameter  # (1, 3) q_S(s-1), fixed
+    position_after: cp.Parameter  # (1, 3) q_S(s+W), fixed
+    position_expansion: cp.Parameter  # (W, 3) q0_S(s .. s+W-1)
+    trust_radius: cp.Parameter  # () rho
+    rate_offset: cp.Parameter  # (W, K) r0 - g . q0 of each first-order rate [rate unit]
+    rate_gradient: tuple  # 3 x (W, K) g along x, y, z [rate unit per length unit]
+    rate_curvature: cp.Parameter  # (W, K) c/2 of the curvature margin [rate unit / length^2]
+    secrecy_floor: cp.Parameter  # (W, K) see `power.secrecy_floor`
+    local_bits: cp.Parameter  # (W, K) [bit unit]
+    uav_cpu_cap: cp.Parameter  # ()
+    altitude_low: cp.Parameter  # (W,) Z_min with margin
+    altitude_high: cp.Parameter  # (W,)
+    collision_offset: cp.Parameter  # (W,) d0 - g_d . q0 of the linearised distance
+    collision_gradient: tuple  # 3 x (W,) g_d
+    collision_floor: cp.Parameter  # (W,) d_min with margin
+    speed_cap: cp.Parameter  # (W+1,) longest step of each segment
+    slack_constant: cp.Parameter  # (W+1,) -y0^2 - c^2 |u0|^2 of the slack's tangent
+    slack_slope: cp.Parameter  # (W+1,) 2 y0
+    slack_step: tuple  # 3 x (W+1,) 2 c^2 u0 along x, y, z
+    blade_energy: cp.Parameter  # (W+1,) energy of |step|^2 in each live segment
+    induced_energy: cp.Parameter  # (W+1,) energy of the slack y in each live segment
+    parasite_energy: cp.Parameter  # (W+1,) energy of |step|^3 in each live segment
+    energy_cap: cp.Parameter  # () UAV energy the window may use
+    progress: ProgressParams
+
+
+class TrajectoryVariables(NamedTuple):
+    positions: cp.Variable  # (W+2, 3) q_S(s-1 .. s+W)
+    step: cp.Variable  # (W, 3) q_S(s .. s+W-1) - q0_S
+    induced: cp.Variable  # (W+1,) slack y of each segment's induced power
+    charged: cp.Variable  # (W, K) the UAV's computing load, >= the first-order rate
+    progress: ProgressVariables
+
+
+class TrajectoryWindowProblem(NamedTuple):
+    problem: cp.Problem
+    params: TrajectoryParams
+    variables: TrajectoryVariables
+    rates: cp.Expression  # (W, K) the modelled secrecy rates credited
+
+
+def build_trajectory_problem(size: int, num_users: int) -> TrajectoryWindowProblem:
+    """The trajectory subproblem of a window of `size` positions, every datum a parameter."""
+    shape = (size, num_users)
+
+    def vector(length, name, **kind):
+        return cp.Parameter(length, name=name, **kind)
+
+    params = TrajectoryParams(
+        position_before=cp.Parameter((1, 3), name="position_before"),
+        position_after=cp.Parameter((1, 3), name="position_after"),
+        position_expansion=cp.Parameter((size, 3), name="position_expansion"),
+        trust_radius=cp.Parameter(nonneg=True, name="trust_radius"),
+        rate_offset=cp.Parameter(shape, name="rate_offset"),
+        rate_gradient=tuple(cp.Parameter(shape, name=f"rate_gradient_{c}") for c in "xyz"),
+        rate_curvature=cp.Parameter(shape, nonneg=True, name="rate_curvature"),
+        secrecy_floor=cp.Parameter(shape, name="secrecy_floor"),
+        local_bits=cp.Parameter(shape, nonneg=True, name="local_bits"),
+        uav_cpu_cap=cp.Parameter(nonneg=True, name="uav_cpu_cap"),
+        altitude_low=vector(size, "altitude_low"),
+        altitude_high=vector(size, "altitude_high"),
+        collision_offset=vector(size, "collision_offset"),
+        collision_gradient=tuple(vector(size, f"collision_gradient_{c}") for c in "xyz"),
+        collision_floor=vector(size, "collision_floor"),
+        speed_cap=vector(size + 1, "speed_cap", nonneg=True),
+        slack_constant=vector(size + 1, "slack_constant"),
+        slack_slope=vector(size + 1, "slack_slope", nonneg=True),
+        slack_step=tuple(vector(size + 1, f"slack_step_{c}") for c in "xyz"),
+        blade_energy=vector(size + 1, "blade_energy", nonneg=True),
+        induced_energy=vector(size + 1, "induced_energy", nonneg=True),
+        parasite_energy=vector(size + 1, "parasite_energy", nonneg=True),
+        energy_cap=cp.Parameter(nonneg=True, name="energy_cap"),
+        progress=None,
+    )
+    positions = cp.Variable((size + 2, 3), name="positions")
+    step = cp.Variable((size, 3), name="step")
+    induced = cp.Variable(size + 1, nonneg=True, name="induced")
+    charged = cp.Variable(shape, nonneg=True, name="charged")
+    moving = positions[1 : size + 1]
+    steps = positions[1:] - positions[:-1]  # (W+1, 3): the flight of slots s-1 .. s+W-1
+    step_length = cp.norm(steps, 2, axis=1)
+    linear = params.rate_offset + sum(
+        cp.multiply(params.rate_gradient[c], moving[:, [c]]) for c in range(3)
+    )
+    margin = cp.multiply(
+        params.rate_curvature, cp.reshape(cp.sum(cp.square(step), axis=1), (size, 1), order="C")
+    )
+    rates = linear - margin  # credited, and held to the secrecy floor
+    charged_rates = linear + margin  # what the UAV computes
+    distance = params.collision_offset + sum(
+        cp.multiply(params.collision_gradient[c], moving[:, c]) for c in range(3)
+    )
+    slack_tangent = (
+        params.slack_constant
+        + cp.multiply(params.slack_slope, induced)
+        + sum(cp.multiply(params.slack_step[c], steps[:, c]) for c in range(3))
+    )
+    flight_energy = (
+        cp.sum(cp.multiply(params.blade_energy, cp.sum(cp.square(steps), axis=1)))
+        + params.induced_energy @ induced
+        + cp.sum(cp.multiply(params.parasite_energy, cp.power(step_length, 3)))
+    )
+    progress, progress_variables, progress_constraints, progress_objective = progress_part(
+        params.local_bits + rates, size, num_users
+    )
+    params = params._replace(progress=progress)
+    constraints = [
+        positions[:1] == params.position_before,
+        positions[size + 1 :] == params.position_after,
+        moving == params.position_expansion + step,
+        cp.abs(step) <= params.trust_radius,
+        step_length <= params.speed_cap,  # eq. (eq:1a)
+        moving[:, 2] >= params.altitude_low,  # eq. (eq:1d)
+        moving[:, 2] <= params.altitude_high,
+        distance >= params.collision_floor,  # eq. (eq:1b), conservative
+        rates >= params.secrecy_floor,  # eq. (ratesec)
+        charged >= charged_rates,
+        cp.sum(charged_rates, axis=1) <= params.uav_cpu_cap,  # eq. (Lkoff)
+        cp.power(induced, -2) <= slack_tangent,  # the propulsion bound's slack
+        flight_energy + cp.sum(cp.power(charged / CUBE_SCALE, 3)) <= params.energy_cap,  # (ESN)
+        *progress_constraints,
+    ]
+    problem = cp.Problem(cp.Minimize(progress_objective), constraints)
+    variables = TrajectoryVariables(positions, step, induced, charged, progress_variables)
+    return TrajectoryWindowProblem(problem, params, variables, rates)
+
+
+def trajectory_values(
+    context, iterate, window, params: TrajectoryParams, radius_m: float, curvature_factor: float
+) -> dict:
+    """Every parameter's value for the window at the iterate.
+
+    `radius_m` is the trust region's half-width [m]; `curvature_factor` multiplies the
+    curvature measured at the iterate in the rates' margin (see the module docstring).
+    """
+    s = context.scenario
+    units = context.units
+    margin = context.settings.relative_margin
+    w = window.size
+    plan_slots = iterate.num_slots
+    start, stop = window.start, window.stop
+    length = units.length_m
+    positions_m = iterate.plan.positions_m  # (N+1, 3)
+
+    # Rows j = 0 .. W-1 are q_S(start + j); those past q_S(N) are dead.
+    moving_m = pad_rows(positions_m[start : min(start + w, plan_slots + 1)], w, edge=True)
+    position_live = start + np.arange(w) <= plan_slots
+    after_m = positions_m[min(start + w, plan_slots)]
+    before_m = positions_m[start - 1]
+
+    # First-order secrecy rates of the scheduled pairs (rate rows are slots start + j < N).
+    live = slice(start, stop)
+    schedule = pad_rows(iterate.transmitting[live], w).astype(bool)
+    active = pad_rows(iterate.active[live], w).astype(bool)
+    power_w = pad_rows(iterate.effective_power_w[live], w)
+    model = secrecy_rate_position_model(context, moving_m, power_w, active)
+    rates = WindowRates(schedule, np.where(schedule, model.rate_bps / units.rate_bps, 0.0))
+    gradient = np.where(schedule[..., None], model.gradient * (length / units.rate_bps), 0.0)
+    curvature = model.curvature * (length**2 / units.rate_bps) * schedule
+    moving = moving_m / length
+
+    # The position bounds keep their margins even where the iterate is closer to the bound
+    # than that: every bounded position can move, so the subproblem can still meet them.
+    distance_m, distance_gradient = collision_linearization(s, moving_m)
+    distance = distance_m / length
+    collision_floor = s.min_eve_distance_m * (1.0 + margin) / length
+    altitude = moving[:, 2]
+    z_low = s.min_altitude_m * (1.0 + margin) / length
+    z_high = s.max_altitude_m * (1.0 - margin) / length
+
+    # Segments j = 0 .. W: the flight of slot start - 1 + j, live if that slot is in the plan.
+    all_positions = np.vstack([before_m[None, :], moving_m, after_m[None, :]])
+    steps = np.diff(all_positions, axis=0) / length
+    segment_live = start - 1 + np.arange(w + 1) < plan_slots
+    step_length = np.linalg.norm(steps, axis=1)
+    speed_cap = np.where(segment_live, 1.0 - margin, LOOSE_STEP)
+    induced0 = induced_slack_expansion(step_length * length / s.slot_s, s)
+    tangent_scale = (length / (s.slot_s * s.hover_induced_speed_mps)) ** 2
+    bound = PropulsionBound.of(s)
+    energy_unit = units.compute_energy_j * CUBE_SCALE**3
+    live_segments = np.flatnonzero(segment_live)
+    flight = iterate.flows.flight_energy_j
+    segment_slots = start - 1 + live_segments
+    window_flight = float(flight[segment_slots].sum())
+    window_computing = float(iterate.flows.uav_computing_energy_j[live].sum())
+    other = iterate.uav_energy_used_j - window_flight - window_computing
+    hover_blade = s.slot_s * bound.hover_blade_w * live_segments.size
+    energy_cap = s.uav_energy_budget_j * (1.0 - margin) - other - hover_blade
+    # Never tighter than the iterate (plus room): its window energy under the (tight) bound.
+    current = window_flight + window_computing - hover_blade + ROOM * margin * energy_cap
+
+    values = {
+        params.position_before: before_m[None, :] / length,
+        params.position_after: after_m[None, :] / length,
+        params.position_expansion: moving,
+        params.trust_radius: radius_m / length,
+        params.rate_offset: rates.secrecy - np.einsum("wkc,wc->wk", gradient, moving),
+        params.rate_curvature: 0.5 * curvature_factor * curvature,
+        params.secrecy_floor: secrecy_floor(context, rates),
+        params.local_bits: delivered_or_idle(
+            pad_rows(iterate.flows.local_bits[live], w) / units.bits, active
+        ),
+        params.uav_cpu_cap: uav_cpu_cap(context, rates),
+        params.altitude_low: np.where(position_live, z_low, altitude - 1.0),
+        params.altitude_high: np.where(position_live, z_high, altitude + 1.0),
+        params.collision_offset: distance - np.einsum("wc,wc->w", distance_gradient, moving),
+        params.collision_floor: np.where(position_live, collision_floor, distance - 1.0),
+        params.speed_cap: speed_cap,
+        params.slack_constant: -(induced0**2) - tangent_scale * step_length**2,
+        params.slack_slope: 2.0 * induced0,
+        params.blade_energy: segment_live
+        * (s.slot_s * bound.blade_per_speed2 * (length / s.slot_s) ** 2 / energy_unit),
+        params.induced_energy: segment_live * (s.slot_s * bound.induced_w / energy_unit),
+        params.parasite_energy: segment_live
+        * (s.slot_s * bound.parasite_per_speed3 * (length / s.slot_s) ** 3 / energy_unit),
+        params.energy_cap: max(energy_cap, current) / energy_unit,
+    }
+    for c in range(3):
+        values[params.rate_gradient[c]] = gradient[..., c]
+        values[params.collision_gradient[c]] = distance_gradient[:, c]
+        values[params.slack_step[c]] = 2.0 * tangent_scale * steps[:, c]
+    values.update(progress_values(context, iterate, window, params.progress))
+    return values

@@ -1,0 +1,336 @@
+import copy
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from click.testing import CliRunner
+from numpy.testing import assert_array_equal
+
+from drl.ddpg import (
+    CHECKPOINT_FILE,
+    GREEDY_LOG_FILE,
+    LOG_COLUMNS,
+    LOG_FILE,
+    MLP,
+    POLICY_FILE,
+    DDPGAgent,
+    DDPGConfig,
+    ReplayBatch,
+    ReplayBuffer,
+    TrainingDivergedError,
+    greedy_episode,
+    greedy_plan,
+    load_agent,
+    noise_scale,
+    polyak_update,
+    train,
+)
+from drl.env import UavMecEnv, action_size, observation_size
+from model.evaluate import evaluate
+from model.scenario_file import save_scenario
+from uavmec.cli import main
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Reproducibility holds per thread count; tests use one."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def small(scenario):
+    """A reduced problem: two users near the start, tasks done in about 25 slots."""
+    return dataclasses.replace(
+        scenario, num_users=2, users_xy_m=((150.0, 250.0), (130.0, 300.0)), task_bits=5e7
+    )
+
+
+def quick_config(**changes) -> DDPGConfig:
+    settings = dict(episodes=4, max_slots=12, checkpoint_every=2, learning_starts=16, seed=1)
+    return DDPGConfig(**(settings | changes))
+
+
+def read_log(path, name=LOG_FILE) -> pd.DataFrame:
+    return pd.read_csv(path / name).drop(columns="wall_time_s", errors="ignore")
+
+
+# --- configuration and pieces ---------------------------------------------------------------
+def test_config_defaults_are_table_iv():
+    config = DDPGConfig()
+    assert (config.episodes, config.buffer_size, config.batch_size) == (1000, 10_000, 128)
+    assert (config.actor_lr, config.critic_lr) == (1e-4, 6e-4)
+    assert (config.tau, config.gamma) == (0.001, 0.99)
+    assert config.hidden_sizes == (64, 128, 256, 256, 128, 64)
+    assert DDPGConfig.from_dict(config.to_dict()) == config
+    with pytest.raises(ValueError, match="batch_size"):
+        DDPGConfig(batch_size=20, buffer_size=10)
+    with pytest.raises(ValueError, match="unknown"):
+        DDPGConfig.from_dict({"episodes": 3, "epsilon": 0.1})
+
+
+def test_networks_have_the_papers_shape():
+    agent = DDPGAgent(observation_size(5), action_size(5), DDPGConfig())
+    linear_sizes = [(out, inp) for out, inp in agent.actor.shapes]
+    assert linear_sizes[0] == (64, 23) and linear_sizes[-1] == (13, 64)
+    assert [out for out, _ in linear_sizes] == [64, 128, 256, 256, 128, 64, 13]
+    assert agent.critic.net.shapes[0] == (64, 36) and agent.critic.net.shapes[-1] == (1, 64)
+    action = agent.greedy_action(np.zeros(23, dtype=np.float32))
+    assert action.shape == (13,) and np.all((action > 0) & (action < 1))  # sigmoid
+
+
+def test_noise_decays_to_its_floor():
+    config = DDPGConfig()
+    scales = [noise_scale(config, episode) for episode in range(1000)]
+    assert scales[0] == 0.3 and all(np.diff(scales) <= 0) and scales[-1] == 0.02
+
+
+@pytest.mark.parametrize("sigmoid_output", [True, False])
+def test_hand_written_backward_matches_autograd(sigmoid_output):
+    torch.manual_seed(0)
+    net = MLP([7, 16, 32, 5], sigmoid_output=sigmoid_output)
+    x = torch.rand(9, 7)
+    grad_output = torch.randn(9, 5)
+    leaf = x.clone().requires_grad_(True)
+    (net(leaf) * grad_output).sum().backward()
+    expected, expected_input = net.flat.grad.clone(), leaf.grad
+    net.flat.grad = None
+    kept = []
+    net(x, kept)
+    grad_input = net.backward(grad_output, kept, input_grad=True)
+    torch.testing.assert_close(net.flat.grad, expected, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(grad_input, expected_input, rtol=1e-5, atol=1e-7)
+
+
+def test_update_is_ddpg_as_autograd_computes_it():
+    """One update against CleanRL's autograd formulation of the same step."""
+    torch.manual_seed(0)
+    config = DDPGConfig(tau=0.01)
+    agent = DDPGAgent(6, 3, config)
+    reference = copy.deepcopy(agent)
+    generator = torch.Generator().manual_seed(1)
+    batch = ReplayBatch(
+        torch.rand(32, 6, generator=generator),
+        torch.rand(32, 3, generator=generator),
+        torch.randn(32, 1, generator=generator),
+        torch.rand(32, 6, generator=generator),
+        (torch.rand(32, 1, generator=generator) < 0.3).float(),
+    )
+    critic_loss, actor_loss = agent.update(batch)
+
+    with torch.no_grad():
+        next_value = reference.critic_target(
+            batch.next_observations, reference.actor_target(batch.next_observations)
+        )
+        target = batch.rewards + 0.99 * (1 - batch.terminated) * next_value
+    expected_critic_loss = torch.nn.functional.mse_loss(
+        reference.critic(batch.observations, batch.actions), target
+    )
+    reference.critic_optimizer.zero_grad()
+    expected_critic_loss.backward()
+    reference.critic_optimizer.step()
+    expected_actor_loss = -reference.critic(
+        batch.observations, reference.actor(batch.observations)
+    ).mean()
+    reference.actor_optimizer.zero_grad()
+    expected_actor_loss.backward()
+    reference.actor_optimizer.step()
+    for online, target_net in (("actor", "actor_target"), ("critic", "critic_target")):
+        polyak_update(
+            getattr(reference, online).parameters(),
+            getattr(reference, target_net).parameters(),
+            0.01,
+        )
+
+    torch.testing.assert_close(critic_loss, expected_critic_loss.detach())
+    torch.testing.assert_close(actor_loss, expected_actor_loss.detach())
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        ours = torch.cat([p.reshape(-1) for p in getattr(agent, name).parameters()])
+        theirs = torch.cat([p.reshape(-1) for p in getattr(reference, name).parameters()])
+        torch.testing.assert_close(ours, theirs, rtol=1e-5, atol=1e-7)
+
+
+def test_polyak_update_moves_targets_by_tau():
+    params, targets = [torch.ones(3)], [torch.zeros(3)]
+    polyak_update(params, targets, 0.25)
+    torch.testing.assert_close(targets[0], torch.full((3,), 0.25))
+
+
+def test_replay_buffer_is_a_ring_sampled_from_its_generator():
+    buffer = ReplayBuffer(4, 2, 1, np.random.default_rng(0))
+    for i in range(6):  # the first two are overwritten
+        row = np.full(2, i, dtype=np.float32)
+        buffer.add(row, np.full(1, i, dtype=np.float32), float(i), row + 1, i == 5)
+    assert len(buffer) == 4 and buffer.position == 2
+    assert sorted(buffer.rewards[:, 0].tolist()) == [2.0, 3.0, 4.0, 5.0]
+    batch = buffer.sample(64)
+    assert isinstance(batch, ReplayBatch) and batch.observations.shape == (64, 2)
+    torch.testing.assert_close(batch.next_observations, batch.observations + 1)
+    torch.testing.assert_close(batch.terminated[:, 0], (batch.rewards[:, 0] == 5.0).float())
+    again = ReplayBuffer(4, 2, 1, np.random.default_rng(0))
+    again.load_state_dict(buffer.state_dict())
+    buffer.rng, again.rng = np.random.default_rng(5), np.random.default_rng(5)
+    for ours, theirs in zip(buffer.sample(8), again.sample(8), strict=True):
+        torch.testing.assert_close(ours, theirs)
+
+
+# --- training runs --------------------------------------------------------------------------
+def test_a_few_episodes_train_end_to_end(small, tmp_path):
+    run = train(small, "noma", quick_config(), tmp_path / "run", progress=False)
+    assert run.episodes == 4 and run.steps > 16
+    for name in ("scenario.toml", "config.json", LOG_FILE, GREEDY_LOG_FILE, POLICY_FILE):
+        assert (tmp_path / "run" / name).exists(), name
+    log = read_log(tmp_path / "run")
+    assert list(log.columns) == [c for c in LOG_COLUMNS if c != "wall_time_s"]
+    assert log["episode"].tolist() == [1, 2, 3, 4]
+    assert log["steps"].sum() == run.steps
+    # The first episode's 12 slots precede the first update (learning_starts = 16).
+    assert log["critic_loss"].isna().tolist() == [True, False, False, False]
+    assert read_log(tmp_path / "run", GREEDY_LOG_FILE)["episode"].tolist() == [2, 4]
+    saved = torch.load(run.checkpoint_path, weights_only=True)
+    assert saved["episodes"] == 4 and saved["steps"] == run.steps
+    assert set(saved["agent"]) == {
+        "actor",
+        "critic",
+        "actor_target",
+        "critic_target",
+        "actor_optimizer",
+        "critic_optimizer",
+    }
+    assert saved["replay_buffer"]["rewards"].shape == (run.steps, 1)
+    assert set(saved["rng"]) == {"noise", "replay", "env", "torch"}
+    # The greedy policy's plan is judged by evaluate as the episode reported itself.
+    episode = greedy_episode(run.agent)
+    assert evaluate(small, episode.plan).cost == episode.evaluation.cost
+
+
+def test_the_same_seed_gives_the_same_log(small, tmp_path):
+    config = quick_config(episodes=3)
+    for name in ("a", "b"):
+        train(small, "tdma", config, tmp_path / name, progress=False)
+    train(small, "tdma", dataclasses.replace(config, seed=2), tmp_path / "c", progress=False)
+    first, second, other = (read_log(tmp_path / name) for name in "abc")
+    pd.testing.assert_frame_equal(first, second)
+    assert not first.equals(other)
+
+
+class Interrupted(Exception):
+    pass
+
+
+def test_resume_after_an_interruption_continues_the_run(small, tmp_path):
+    config = quick_config(episodes=5)
+    train(small, "noma", config, tmp_path / "whole", progress=False)
+
+    def interrupt_after_third(row):
+        if row["episode"] == 3:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        train(
+            small, "noma", config, tmp_path / "cut", progress=False, callback=interrupt_after_third
+        )
+    assert len(read_log(tmp_path / "cut")) == 3  # logged past the checkpoint of episode 2
+    resumed = train(small, "noma", config, tmp_path / "cut", resume=True, progress=False)
+    assert resumed.episodes == 5
+    for name in (LOG_FILE, GREEDY_LOG_FILE):
+        pd.testing.assert_frame_equal(
+            read_log(tmp_path / "cut", name), read_log(tmp_path / "whole", name)
+        )
+    # A finished run can be extended.
+    longer = dataclasses.replace(config, episodes=6)
+    assert train(small, "noma", longer, tmp_path / "cut", resume=True, progress=False).episodes == 6
+    assert read_log(tmp_path / "cut")["episode"].tolist() == [1, 2, 3, 4, 5, 6]
+
+
+def test_a_callback_can_stop_a_run_with_a_checkpoint(small, tmp_path):
+    run = train(small, "noma", quick_config(), tmp_path, progress=False, callback=lambda r: False)
+    assert run.episodes == 1
+    assert torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["episodes"] == 1
+
+
+def test_runs_refuse_to_mix(small, tmp_path):
+    config = quick_config(episodes=2)
+    with pytest.raises(FileNotFoundError, match="resume"):
+        train(small, "noma", config, tmp_path, resume=True, progress=False)
+    train(small, "noma", config, tmp_path, progress=False)
+    with pytest.raises(FileExistsError, match="holds a run"):
+        train(small, "noma", config, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="tau"):
+        train(small, "noma", dataclasses.replace(config, tau=0.5), tmp_path, resume=True)
+    with pytest.raises(ValueError, match="scheme"):
+        train(small, "tdma", config, tmp_path, resume=True, progress=False)
+
+
+def test_a_nan_loss_stops_the_run_and_keeps_the_last_checkpoint(small, tmp_path, monkeypatch):
+    step = UavMecEnv.step
+
+    def poisoned_step(self, action):
+        observation, reward, terminated, truncated, info = step(self, action)
+        episode = (tmp_path / LOG_FILE).exists() and len(pd.read_csv(tmp_path / LOG_FILE))
+        return observation, np.nan if episode >= 2 else reward, terminated, truncated, info
+
+    monkeypatch.setattr(UavMecEnv, "step", poisoned_step)
+    with pytest.raises(TrainingDivergedError, match=r"episode 3: critic loss nan.*keeps episode 2"):
+        train(small, "noma", quick_config(), tmp_path, progress=False)
+    assert torch.load(tmp_path / CHECKPOINT_FILE, weights_only=True)["episodes"] == 2
+    assert len(pd.read_csv(tmp_path / LOG_FILE)) == 2
+
+
+# --- the trained agent ----------------------------------------------------------------------
+def test_load_agent_from_a_policy_a_checkpoint_or_a_run(small, tmp_path):
+    run = train(small, "tdma", quick_config(episodes=2), tmp_path, progress=False)
+    plans = [greedy_plan(load_agent(p)) for p in (tmp_path, run.policy_path, run.checkpoint_path)]
+    for plan in plans[1:]:
+        assert_array_equal(plan.positions_m, plans[0].positions_m)
+    agent = load_agent(tmp_path)
+    assert (agent.scheme, agent.episodes, agent.scenario) == ("tdma", 2, small)
+    with pytest.raises(ValueError, match="trained for 2 users"):
+        greedy_plan(agent, dataclasses.replace(small, num_users=1, users_xy_m=((1.0, 1.0),)))
+    with pytest.raises(ValueError, match="scenario and scheme"):
+        greedy_plan(DDPGAgent(17, 7, DDPGConfig()))
+
+
+def test_learning_lowers_the_cost_on_a_reduced_problem(small, tmp_path):
+    """Three seeds of 50 short episodes: the greedy policy's cost falls below the untrained's."""
+    config = DDPGConfig(episodes=50, max_slots=40, checkpoint_every=50)
+    initial, trained = [], []
+    for seed in (0, 1, 2):
+        seeded = dataclasses.replace(config, seed=seed)
+        torch.manual_seed(seed)  # as train() seeds the initial networks
+        untrained = DDPGAgent(observation_size(2), action_size(2), seeded)
+        initial.append(greedy_episode(untrained, small, "noma").evaluation.cost)
+        run = train(small, "noma", seeded, tmp_path / str(seed), progress=False)
+        trained.append(greedy_episode(run.agent).evaluation.cost)
+    assert np.mean(trained) < np.mean(initial), (initial, trained)
+
+
+# --- the command line -----------------------------------------------------------------------
+def test_cli_train_resume_and_rollout(small, tmp_path):
+    runner = CliRunner()
+
+    def run(*args):
+        return runner.invoke(main, [str(arg) for arg in args])
+
+    scenario_file = tmp_path / "small.toml"
+    save_scenario(small, scenario_file)
+    out = tmp_path / "run"
+    common = ["--scenario", scenario_file, "--out", out, "--threads", "1"]
+    first = run("train", *common, "--scheme", "tdma", "--episodes", "1")
+    assert first.exit_code == 0, first.output
+    assert "trained 1 episodes" in first.output and "cost U_c" in first.output
+    again = run("train", "--out", out, "--episodes", "2", "--resume")
+    assert again.exit_code == 0, again.output
+    assert len(pd.read_csv(out / LOG_FILE)) == 2 and load_agent(out).scheme == "tdma"
+    plan_file = tmp_path / "plan.csv"
+    rolled = run("rollout", out / POLICY_FILE, "-o", plan_file)
+    assert rolled.exit_code == 0, rolled.output
+    judged = run("evaluate", plan_file, "--scenario", scenario_file, "--scheme", "tdma", "--json")
+    assert f"cost U_c           {json.loads(judged.output)['cost']:.6g}\n" in rolled.output
+    missing = run("train", "--out", tmp_path / "none", "--resume")
+    assert missing.exit_code == 1 and "no checkpoint.pt" in missing.output

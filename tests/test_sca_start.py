@@ -1,0 +1,72 @@
+"""Starting plans and early verdicts of infeasibility (solvers/sca/start, shared_hover_plan)."""
+
+import dataclasses
+
+import pytest
+
+from model.evaluate import evaluate
+from model.scenario import Scenario, with_random_users
+from model.transition import layout
+from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
+from solvers.sca import optimize
+from solvers.sca.context import Context
+from solvers.sca.settings import SCASettings
+from solvers.sca.start import check_secrecy_reachable, starting_plan
+
+
+def unreachable_user_scenario() -> Scenario:
+    """User 5 at the rim of the eavesdropper's disk, with a threshold it cannot reach anywhere.
+
+    Straight above it at Z_min, alone, it would offload at most 10.31 Mbit/s securely (NOMA)
+    while users 1-4 reach 10.49-13.22 Mbit/s; R_min^sec = 10.4 Mbit/s leaves it alone below.
+    """
+    s = Scenario()
+    return dataclasses.replace(
+        s, users_xy_m=[*s.users_xy_m[:4], (290.0, 176.0)], min_secrecy_rate_bps=10.4e6
+    )
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_shared_hover_is_feasible_with_tdma_on_random_layouts(seed):
+    """Where fly-and-serve runs out of UAV energy with TDMA, the shared hover point does not."""
+    scenario = with_random_users(Scenario(), seed)
+    result = evaluate(scenario, shared_hover_plan(scenario, "tdma"), "tdma")
+    assert result.feasible, result.to_dict()
+
+
+@pytest.mark.parametrize("scheme", ["noma", "tdma"])
+def test_starting_plan_is_the_cheaper_feasible_heuristic(scheme):
+    scenario = Scenario()
+    start = starting_plan(Context.build(scenario, scheme, SCASettings()))
+    assert start.evaluation.feasible
+    costs = []
+    for make in (shared_hover_plan, fly_and_serve_plan):
+        result = evaluate(scenario, make(scenario, scheme), scheme)
+        if result.feasible:
+            costs.append(result.cost)
+    assert start.evaluation.cost == min(costs)
+
+
+def test_a_user_that_cannot_be_secure_anywhere_is_named():
+    scenario = unreachable_user_scenario()
+    with pytest.raises(NoFeasiblePlanError, match=r"^user 5: .*secrecy constraint \(ratesec\)"):
+        check_secrecy_reachable(scenario, layout(scenario), "noma")
+    # The optimiser ends with the same message, before any solve.
+    with pytest.raises(NoFeasiblePlanError, match=r"user 5: its secrecy rate cannot reach"):
+        optimize(scenario, "noma")
+
+
+def test_reachable_users_pass_the_check():
+    scenario = Scenario()
+    for scheme in ("noma", "tdma"):
+        check_secrecy_reachable(scenario, layout(scenario), scheme)
+
+
+def test_no_feasible_start_names_users_and_constraints():
+    """A budget too small for any heuristic: the message says who is left and what broke."""
+    scenario = dataclasses.replace(Scenario(), uav_energy_budget_j=3000.0)
+    with pytest.raises(
+        NoFeasiblePlanError,
+        match=r"no feasible starting plan: .* leaves user \d with .* bit unfinished",
+    ):
+        starting_plan(Context.build(scenario, "noma", SCASettings()))

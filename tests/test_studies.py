@@ -1,0 +1,85 @@
+import dataclasses
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from model.plan import Plan
+from studies.grid import Cell, CellResult, StudyConfigError, prepare_study_dir, run_grid
+from studies.security import eavesdropper_positions, insecure_fraction
+from studies.tables import summarize_runs
+
+TIMING = ["solve_time_s", "decision_time_us"]
+
+
+def test_cell_key_and_scenario(scenario):
+    cell = Cell("sca", "noma", "random-3", 1, (("task_bits", 5e7), ("num_users", 7)))
+    assert cell.key == "sca_noma_random-3_seed1_task_bits=50000000.0_num_users=7"
+    built = cell.scenario(scenario)
+    assert built.num_users == 7 and built.task_bits == 5e7
+    assert Cell("sca", "noma").scenario(scenario) == scenario
+    with pytest.raises(ValueError, match="needs a random layout"):
+        Cell("sca", "noma", "paper", 0, (("num_users", 4),)).scenario(scenario)
+    assert Cell.from_record(json.loads(json.dumps(dataclasses.asdict(cell)))) == cell
+
+
+def test_study_dir_refuses_another_configuration(tmp_path, scenario):
+    prepare_study_dir(tmp_path, scenario, {"preset": "quick"})
+    prepare_study_dir(tmp_path, scenario, {"preset": "quick"})  # same: fine
+    with pytest.raises(StudyConfigError, match="differs in: preset"):
+        prepare_study_dir(tmp_path, scenario, {"preset": "default"})
+
+
+def test_run_grid_skips_finished_cells(tmp_path, scenario):
+    calls = []
+
+    def count(cell, config, scenario_toml):
+        calls.append(cell.key)
+        return CellResult({"value": cell.seed * 2})
+
+    study = prepare_study_dir(tmp_path, scenario, {})
+    cells = [Cell("m", "noma", "paper", seed) for seed in range(3)]
+    assert run_grid(cells[:2], count, study, {}, progress=False) == [{"value": 0}, {"value": 2}]
+    assert run_grid(cells, count, study, {}, progress=False)[2] == {"value": 4}
+    assert calls == [c.key for c in cells]  # each cell once
+
+
+def test_summary_statistics():
+    runs = pd.DataFrame(
+        {
+            "method": ["a"] * 3 + ["b"] * 2,
+            "scheme": ["noma"] * 5,
+            "cost": [1.0, 2.0, 3.0, 10.0, 10.0],
+            "feasible": [True] * 5,
+            "violations_speed": [0] * 5,
+            **{
+                m: [0.0] * 5
+                for m in ["energy_J", "delay_s", "unfinished_bits", "uav_energy_J", *TIMING]
+            },
+        }
+    )
+    summary = summarize_runs(runs).set_index("method")
+    assert summary.loc["a", "cost_mean"] == 2.0
+    assert summary.loc["a", "cost_std"] == pytest.approx(1.0)
+    # t(0.975, 2) = 4.302652729911275; half width 4.3027 * 1 / sqrt(3)
+    assert summary.loc["a", "cost_ci95_low"] == pytest.approx(2.0 - 4.302652729911275 / 3**0.5)
+    assert summary.loc["b", "cost_ratio_to_best"] == pytest.approx(5.0)
+
+
+def test_security_of_secure_and_insecure_plans(scenario):
+    from solvers.baselines import fly_and_serve_plan
+
+    positions = eavesdropper_positions(scenario, np.random.default_rng(0), 300)
+    assert (np.hypot(*(positions - scenario.eve_centre).T) <= scenario.eve_radius_m + 1e-9).all()
+    secure = fly_and_serve_plan(scenario, "noma")
+    count, fraction, worst = insecure_fraction(scenario, secure, "noma", positions)
+    assert count > 0 and fraction == 0.0 and worst == 0.0
+    # Everyone at full power from above the centroid: the model flags U2-U5 as insecure, and at
+    # actual positions of E many of those transmissions are indeed below the threshold.
+    slots = 4
+    centre = np.append(scenario.users_xy.mean(axis=0), 100.0)
+    path = np.vstack([scenario.uav_start, np.linspace(scenario.uav_start, centre, slots + 1)[1:]])
+    loud = Plan(path, np.full((slots, 5), 0.1), np.zeros((slots, 5)))
+    count, fraction, worst = insecure_fraction(scenario, loud, "noma", positions)
+    assert count == 20 and fraction > 0.0 and worst >= fraction
