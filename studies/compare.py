@@ -18,14 +18,20 @@ import pandas as pd
 from model.scenario import Scenario
 from studies.grid import Cell, prepare_study_dir, run_grid
 from studies.methods import optional_methods_missing, run_cell
+from studies.presets import method_settings
 from studies.tables import format_table, summarize_runs, write_csv
 
 __all__ = ["PRESETS", "ComparePreset", "compare_cells", "run_compare"]
 
-# Methods whose plan does not depend on a seed run once per layout and scheme.
-SEEDLESS = frozenset({"local", "fly-and-serve"})
+# Methods whose plan does not depend on the seed run once per layout and scheme (SCA's seed only
+# shifts its window grid).
+SEEDLESS = frozenset({"local", "fly-and-serve", "sca"})
 # Methods that transmit nothing run once, not per scheme.
 SCHEMELESS = frozenset({"local"})
+# Methods tied to the paper's layout: the shipped policies were trained on it.
+PAPER_LAYOUT_ONLY = frozenset({"ddpg-shipped"})
+
+COMPARE_METHODS = ("local", "fly-and-serve", "sca", "ddpg", "ddpg-shipped", "td3", "sac")
 
 
 @dataclass(frozen=True)
@@ -39,25 +45,12 @@ class ComparePreset:
 
 
 PRESETS: dict[str, ComparePreset] = {
-    "quick": ComparePreset(
-        name="quick",
-        random_layouts=1,
-        seeds=(0,),
-        methods={"local": {}, "fly-and-serve": {}},
-    ),
-    "default": ComparePreset(
-        name="default",
-        random_layouts=4,
-        seeds=(0, 1, 2),
-        methods={"local": {}, "fly-and-serve": {}},
-    ),
-    "paper": ComparePreset(
-        name="paper",
-        random_layouts=10,
-        seeds=(0, 1, 2),
-        methods={"local": {}, "fly-and-serve": {}},
-    ),
+    "quick": ComparePreset("quick", 1, (0,), method_settings("quick", COMPARE_METHODS)),
+    "default": ComparePreset("default", 2, (0,), method_settings("default", COMPARE_METHODS)),
+    "paper": ComparePreset("paper", 10, (0, 1, 2), method_settings("paper", COMPARE_METHODS)),
 }
+# ddpg-shipped has three policies per scheme, one per training seed.
+SHIPPED_SEEDS = (0, 1, 2)
 
 
 def compare_cells(preset: ComparePreset, methods=None) -> list[Cell]:
@@ -67,8 +60,10 @@ def compare_cells(preset: ComparePreset, methods=None) -> list[Cell]:
     for method in preset.methods if methods is None else methods:
         schemes = ("none",) if method in SCHEMELESS else ("noma", "tdma")
         seeds = preset.seeds[:1] if method in SEEDLESS else preset.seeds
+        if method in PAPER_LAYOUT_ONLY:
+            seeds = SHIPPED_SEEDS
         for scheme in schemes:
-            for layout in layouts:
+            for layout in layouts[:1] if method in PAPER_LAYOUT_ONLY else layouts:
                 for seed in seeds:
                     cells.append(Cell(method, scheme, layout, seed))
     return cells

@@ -11,20 +11,29 @@ online (a policy's forward pass), and empty (NaN) for methods that hand over a p
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import io
 import math
 import statistics
+import tempfile
 import time
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
 
 from model.evaluate import VIOLATION_KINDS, Evaluation, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
 from model.scenario_file import scenario_from_mapping
 from studies.grid import Cell, CellResult
+
+# Where `ddpg-shipped` finds its policies: the repository's runs/ folder.
+SHIPPED_RUNS = Path(__file__).resolve().parent.parent / "runs"
 
 __all__ = ["METHODS", "MethodRun", "evaluation_row", "optional_methods_missing", "run_cell"]
 
@@ -58,6 +67,82 @@ def _fly_and_serve(scenario: Scenario, scheme: str, seed: int, settings: dict) -
     return MethodRun(plan, time.perf_counter() - start)
 
 
+def _sca(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    """SCA/BCD from its heuristic start; the per-iteration history comes along as a file.
+
+    `solve_time_s` is the whole call, including the one-off DPP compilation the first solve in a
+    process pays (later cells of the same worker reuse the compiled problems).
+    """
+    from solvers.sca import SCASettings, optimize
+
+    result = optimize(scenario, scheme, SCASettings(seed=seed, **settings))
+    history = io.StringIO()
+    result.history_frame().to_csv(history, index=False)
+    return MethodRun(result.plan, result.timings.total_s, files={"history.csv": history.getvalue()})
+
+
+@contextlib.contextmanager
+def _one_torch_thread():
+    """Learning methods compute on one thread wherever they run, so that a cell's numbers do
+    not depend on whether it ran in this process or in a worker."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _decision_time_us(act, observation, repeat: int = 200) -> float:
+    """Median time of one greedy decision (a forward pass of the policy). [us]"""
+    seconds = []
+    for _ in range(repeat):
+        tick = time.perf_counter()
+        act(observation)
+        seconds.append(time.perf_counter() - tick)
+    return 1e6 * statistics.median(seconds)
+
+
+def _ddpg(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    """The paper's DDPG-based TDRA agent, trained in the cell; its training log comes along."""
+    from drl.ddpg import DDPGConfig, greedy_episode, train
+
+    config = DDPGConfig(seed=seed, **settings)
+    with _one_torch_thread(), tempfile.TemporaryDirectory(prefix="uavmec-ddpg-") as run_dir:
+        start = time.perf_counter()
+        run = train(scenario, scheme, config, run_dir, progress=False)
+        training_s = time.perf_counter() - start
+        episode = greedy_episode(run.agent, scenario, scheme)
+        first = np.zeros(run.agent.actor.input_size, dtype=np.float32)
+        decision_us = _decision_time_us(run.agent.greedy_action, first)
+        log = run.log_path.read_text()
+    return MethodRun(episode.plan, training_s, decision_us, files={"train_log.csv": log})
+
+
+def _ddpg_shipped(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    """A DDPG policy shipped in the repository, trained with the paper's budget by
+    ``runs/train_paper_budget.sh`` on the paper's scenario; its training time is the one its
+    log recorded. It runs only on the scenario it was trained on."""
+    from drl.ddpg import greedy_episode, load_agent
+
+    run_dir = Path(settings.get("runs_dir", SHIPPED_RUNS)) / f"ddpg-{scheme}-seed{seed}"
+    with _one_torch_thread():
+        agent = load_agent(run_dir)
+        if agent.scenario != scenario:
+            raise ValueError(
+                f"{run_dir} was trained on another scenario than this cell's; ddpg-shipped runs "
+                "only on the paper's layout of the default scenario (use ddpg to train)"
+            )
+        episode = greedy_episode(agent, scenario, scheme)
+        first = np.zeros(agent.actor.input_size, dtype=np.float32)
+        decision_us = _decision_time_us(agent.greedy_action, first)
+    log = (run_dir / "log.csv").read_text()
+    training_s = float(pd.read_csv(io.StringIO(log))["wall_time_s"].iloc[-1])
+    return MethodRun(episode.plan, training_s, decision_us, files={"train_log.csv": log})
+
+
 # The paper's networks (Section IV-A) for the peers, so that only the algorithm differs.
 PAPER_HIDDEN_LAYERS = [64, 128, 256, 256, 128, 64]
 
@@ -73,37 +158,37 @@ def _stable_baselines_peer(algorithm: str) -> MethodFunction:
 
     def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
         import stable_baselines3
-        import torch
 
         from drl.env import UavMecEnv
 
-        torch.manual_seed(seed)
         env = UavMecEnv(scenario, scheme, max_slots=settings.get("max_slots", 400))
-        agent = getattr(stable_baselines3, algorithm)(
-            "MlpPolicy",
-            env,
-            buffer_size=10_000,
-            batch_size=128,
-            gamma=0.99,
-            learning_starts=settings.get("learning_starts", 128),
-            policy_kwargs={"net_arch": PAPER_HIDDEN_LAYERS},
-            seed=seed,
-            device="cpu",
-            verbose=0,
-        )
-        start = time.perf_counter()
-        agent.learn(total_timesteps=settings["timesteps"])
-        training_s = time.perf_counter() - start
-        observation, _ = env.reset(seed=seed)
-        decision_s = []
-        finished = False
-        while not finished:
-            tick = time.perf_counter()
-            action, _ = agent.predict(observation, deterministic=True)
-            decision_s.append(time.perf_counter() - tick)
-            observation, _, terminated, truncated, _ = env.step(action)
-            finished = terminated or truncated
-        return MethodRun(env.export_plan(), training_s, 1e6 * statistics.median(decision_s))
+        with _one_torch_thread():
+            agent = getattr(stable_baselines3, algorithm)(
+                "MlpPolicy",
+                env,
+                buffer_size=10_000,
+                batch_size=128,
+                gamma=0.99,
+                learning_starts=settings.get("learning_starts", 128),
+                policy_kwargs={"net_arch": PAPER_HIDDEN_LAYERS},
+                seed=seed,
+                device="cpu",
+                verbose=0,
+            )
+            start = time.perf_counter()
+            agent.learn(total_timesteps=settings["timesteps"])
+            training_s = time.perf_counter() - start
+            observation, _ = env.reset(seed=seed)
+            finished = False
+            while not finished:
+                action, _ = agent.predict(observation, deterministic=True)
+                observation, _, terminated, truncated, _ = env.step(action)
+                finished = terminated or truncated
+            plan = env.export_plan()
+            decision_us = _decision_time_us(
+                lambda o: agent.predict(o, deterministic=True), observation
+            )
+        return MethodRun(plan, training_s, decision_us)
 
     return run
 
@@ -111,6 +196,9 @@ def _stable_baselines_peer(algorithm: str) -> MethodFunction:
 METHODS: dict[str, MethodFunction] = {
     "local": _local,
     "fly-and-serve": _fly_and_serve,
+    "sca": _sca,
+    "ddpg": _ddpg,
+    "ddpg-shipped": _ddpg_shipped,
     "td3": _stable_baselines_peer("TD3"),
     "sac": _stable_baselines_peer("SAC"),
 }

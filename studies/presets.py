@@ -3,6 +3,11 @@
 ``quick`` is a smoke run for the tests (seconds per cell), ``default`` fits this 2-core machine
 (minutes), ``paper`` uses the paper's budgets (Table IV: 1000 training episodes). Every study
 reads its methods' settings from here, so one preset means the same effort everywhere.
+
+The learners get the same number of environment steps: an episode lasts about 200 slots before
+the agent learns to finish early, so DDPG's ``episodes`` and the peers' ``timesteps`` are set at
+200 steps an episode. ``ddpg-shipped`` is DDPG trained with the paper's budget on the paper's
+scenario by ``runs/train_paper_budget.sh``, its policies shipped in ``runs/``.
 """
 
 from __future__ import annotations
@@ -13,20 +18,29 @@ METHOD_SETTINGS: dict[str, dict[str, dict]] = {
     "quick": {
         "local": {},
         "fly-and-serve": {},
-        "td3": {"timesteps": 300, "max_slots": 60},
-        "sac": {"timesteps": 300, "max_slots": 60},
+        "sca": {"max_iter": 1},
+        "ddpg": {"episodes": 2, "max_slots": 40},
+        "ddpg-shipped": {},
+        "td3": {"timesteps": 200, "max_slots": 40},
+        "sac": {"timesteps": 200, "max_slots": 40},
     },
     "default": {
         "local": {},
         "fly-and-serve": {},
-        "td3": {"timesteps": 20_000},
-        "sac": {"timesteps": 20_000},
+        "sca": {"max_iter": 8},
+        "ddpg": {"episodes": 30},
+        "ddpg-shipped": {},
+        "td3": {"timesteps": 6_000},
+        "sac": {"timesteps": 6_000},
     },
     "paper": {
         "local": {},
         "fly-and-serve": {},
-        "td3": {"timesteps": 250_000},
-        "sac": {"timesteps": 250_000},
+        "sca": {"max_iter": 20},
+        "ddpg": {"episodes": 1000},
+        "ddpg-shipped": {},
+        "td3": {"timesteps": 200_000},
+        "sac": {"timesteps": 200_000},
     },
 }
 

@@ -1,0 +1,60 @@
+"""The greedy policies of the DDPG runs in runs/, judged by `evaluate`: runs/summary.csv.
+
+    python runs/summarize_runs.py [RUN_DIR ...]
+
+For each run directory (default: every runs/ddpg-*), the final policy's greedy episode is
+exported as a plan and judged by `model.evaluate.evaluate` on the run's scenario and scheme; the
+table holds the cost, energy, delay, unfinished data, every violation count, the episodes and
+steps trained and the training wall time; it is printed as well.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from drl.ddpg import LOG_FILE, greedy_plan, load_agent
+from model.evaluate import VIOLATION_KINDS, evaluate
+
+RUNS = Path(__file__).resolve().parent
+
+
+def summarize(run_dir: Path) -> dict:
+    agent = load_agent(run_dir)
+    plan = greedy_plan(agent)
+    result = evaluate(agent.scenario, plan, agent.scheme)
+    log = pd.read_csv(run_dir / LOG_FILE)
+    row = {
+        "run": run_dir.name,
+        "scheme": agent.scheme,
+        "seed": agent.config.seed,
+        "episodes": agent.episodes,
+        "steps": int(log["steps"].sum()),
+        "training_min": float(log["wall_time_s"].iloc[-1]) / 60,
+        "cost": result.cost,
+        "energy_j": result.energy_j,
+        "delay_s": result.delay_s,
+        "unfinished_bits": result.unfinished_bits,
+        "uav_energy_j": result.uav_energy_j,
+        "slots": result.num_slots,
+        "feasible": result.feasible,
+    }
+    for kind in VIOLATION_KINDS:
+        row[f"violations_{kind}"] = result.violations[kind].slots
+    return row
+
+
+def main() -> None:
+    dirs = [Path(arg) for arg in sys.argv[1:]] or sorted(RUNS.glob("ddpg-*"))
+    table = pd.DataFrame([summarize(d) for d in dirs if (d / "policy.pt").exists()])
+    table.to_csv(RUNS / "summary.csv", index=False)
+    shown = table.drop(columns=["uav_energy_j"]).round(
+        {"training_min": 1, "cost": 2, "energy_j": 2, "delay_s": 1}
+    )
+    print(shown.to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()

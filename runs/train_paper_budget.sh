@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# The training runs of the DDPG agent reported in README.md ("The DDPG agent"): the paper's
+# budget (Table IV, 1000 episodes), the paper's scenario, one torch thread per run.
+#
+#   runs/train_paper_budget.sh noma    # seeds 0, 1, 2 one after the other
+#   runs/train_paper_budget.sh tdma
+#
+# Each run resumes where it stopped if the script is started again.
+set -euo pipefail
+scheme="$1"
+for seed in 0 1 2; do
+    out="runs/ddpg-${scheme}-seed${seed}"
+    resume=()
+    if [[ -f "${out}/checkpoint.pt" ]]; then
+        resume=(--resume)
+    fi
+    uavmec train --scheme "${scheme}" --seed "${seed}" --episodes 1000 --threads 1 \
+        --out "${out}" "${resume[@]}"
+    uavmec rollout "${out}" -o "${out}/greedy_plan.csv"
+done

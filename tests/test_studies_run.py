@@ -1,0 +1,162 @@
+"""The studies end to end: the quick presets, resume after a real kill, and the backends."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from model.evaluate import VIOLATION_KINDS
+from studies.compare import run_compare
+from studies.figures import FIGURES, run_figure
+from studies.grid import Cell, prepare_study_dir, run_grid
+from studies.methods import run_cell
+from studies.presets import method_settings
+from studies.security import run_security
+
+TIMING = ["solve_time_s", "decision_time_us"]
+RUN_COLUMNS = [
+    "method",
+    "scheme",
+    "layout",
+    "seed",
+    "cost",
+    "energy_J",
+    "delay_s",
+    "unfinished_bits",
+    "uav_energy_J",
+    *(f"violations_{kind}" for kind in VIOLATION_KINDS),
+    *TIMING,
+]
+
+
+@pytest.fixture(scope="module")
+def quick_compare(tmp_path_factory):
+    out = tmp_path_factory.mktemp("compare")
+    runs, summary = run_compare(out, preset="quick", progress=False, echo=lambda *_: None)
+    return out, runs, summary
+
+
+def test_quick_compare_tables(quick_compare):
+    out, runs, summary = quick_compare
+    written = pd.read_csv(out / "runs.csv")
+    assert len(written) == len(runs) and len(pd.read_csv(out / "summary.csv")) == len(summary)
+    assert set(RUN_COLUMNS) <= set(written.columns)
+    assert set(written["method"]) == {
+        "local",
+        "fly-and-serve",
+        "sca",
+        "ddpg",
+        "ddpg-shipped",
+        "td3",
+        "sac",
+    }
+    assert set(written["layout"]) == {"paper", "random-0"}
+    table = pd.read_csv(out / "summary.csv")
+    for column in (
+        "cost_mean",
+        "cost_std",
+        "cost_ci95_low",
+        "cost_ci95_high",
+        "cost_ratio_to_best",
+        "feasible_runs",
+    ):
+        assert column in table.columns
+    assert (out / "scenario.toml").exists() and (out / "config.json").exists()
+    # every SCA plan is feasible and beats all-local, as the optimiser promises
+    sca = written[written["method"] == "sca"]
+    assert sca["feasible"].all()
+    assert (sca["cost"] < written.loc[written["method"] == "local", "cost"].min()).all()
+
+
+def test_security_of_the_quick_compare(quick_compare):
+    out, runs, _ = quick_compare
+    table = run_security(out, samples=200, echo=lambda *_: None)
+    assert len(table) == len(runs)
+    secure = table[table["model_secrecy_violations"] == 0]
+    assert len(secure) > 0 and (secure["insecure_fraction"] == 0.0).all()
+    assert (out / "security.csv").exists()
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_every_figure_writes_csv_and_png(tmp_path, name):
+    table = run_figure(name, tmp_path / name, preset="quick", progress=False, echo=lambda *_: None)
+    assert len(table) > 0
+    assert (tmp_path / name / f"{name}.csv").stat().st_size > 0
+    png = (tmp_path / name / f"{name}.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_scale_quick(tmp_path):
+    from studies.scale import run_scale
+
+    runs = run_scale(tmp_path, preset="quick", progress=False, echo=lambda *_: None)
+    assert set(runs["num_users"].dropna()) == {2, 4}
+    assert (tmp_path / "scale.png").exists() and (tmp_path / "scale.csv").exists()
+
+
+def test_a_killed_study_resumes_without_recomputing(tmp_path):
+    out = tmp_path / "study"
+    command = [
+        sys.executable,
+        "-m",
+        "uavmec.cli",
+        "study",
+        "compare",
+        "--preset",
+        "quick",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+    ]
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True
+    )
+    cells = out / "cells"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(cells.glob("*.json"))) < 8:
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    finished = {p: p.stat().st_mtime_ns for p in cells.glob("*.json")}
+    assert 8 <= len(finished) < 28, "the kill should land mid-study"
+    again = subprocess.run(command, capture_output=True, text=True, check=True)
+    assert f"resuming: {len(finished)} of 28 cells already done" in again.stdout + again.stderr
+    assert {p: p.stat().st_mtime_ns for p in finished} == finished  # untouched
+    assert len(list(cells.glob("*.json"))) == 28
+    assert len(pd.read_csv(out / "runs.csv")) == 28
+
+
+def _grid(study_dir: Path, backend: str, workers: int) -> pd.DataFrame:
+    cells = [
+        Cell("fly-and-serve", "tdma", "random-1"),
+        Cell("sca", "noma", "random-2"),
+        Cell("ddpg", "noma", "paper", 3),
+        Cell("td3", "tdma", "paper", 1),
+    ]
+    config = {
+        "preset": "quick",
+        "methods": method_settings("quick", ["fly-and-serve", "sca", "ddpg", "td3"]),
+    }
+    from model.scenario import Scenario
+
+    prepare_study_dir(study_dir, Scenario(), config)
+    rows = run_grid(
+        cells, run_cell, study_dir, config, workers=workers, backend=backend, progress=False
+    )
+    return pd.DataFrame(rows).drop(columns=TIMING)
+
+
+def test_workers_give_the_same_table(tmp_path):
+    assert _grid(tmp_path / "one", "local", 1).equals(_grid(tmp_path / "two", "local", 2))
+
+
+def test_ray_gives_the_same_table_as_local_workers(tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'uavmec[ray]')")
+    local = _grid(tmp_path / "local", "local", 2)
+    assert _grid(tmp_path / "ray", "ray", 2).equals(local)
