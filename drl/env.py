@@ -31,6 +31,7 @@ from model.transition import (
     initial_state,
     layout,
     slot_transition,
+    time_share,
 )
 
 __all__ = [
@@ -81,8 +82,7 @@ def peak_secrecy_rate_bps(scenario: Scenario, scheme: str) -> float:
     gain = ground_to_air_gain(np.zeros(1), scenario.min_altitude_m, scenario)
     noma = scheme == "noma"
     sinr = uav_sinr(gain, np.full(1, scenario.max_tx_power_w), scenario.noise_at_uav_w, noma=noma)
-    time_share = 1.0 if noma else 1.0 / scenario.num_users
-    return float(rate_bps(sinr, scenario.bandwidth_hz, time_share)[0])
+    return float(rate_bps(sinr, scenario.bandwidth_hz, time_share(scheme, scenario.num_users))[0])
 
 
 class UavMecEnv(gym.Env):

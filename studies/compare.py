@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from model.scenario import Scenario
-from studies.grid import Cell, prepare_study_dir, run_grid
+from studies.grid import Cell, run_study
 from studies.methods import optional_methods_missing, run_cell
 from studies.presets import method_settings
 from studies.tables import format_table, summarize_runs, write_csv
@@ -25,13 +25,22 @@ __all__ = ["PRESETS", "ComparePreset", "compare_cells", "run_compare"]
 
 # Methods whose plan does not depend on the seed run once per layout and scheme (SCA's seed only
 # shifts its window grid).
-SEEDLESS = frozenset({"local", "fly-and-serve", "sca"})
+SEEDLESS = frozenset({"local", "fly-and-serve", "shared-hover", "sca"})
 # Methods that transmit nothing run once, not per scheme.
 SCHEMELESS = frozenset({"local"})
 # Methods tied to the paper's layout: the shipped policies were trained on it.
 PAPER_LAYOUT_ONLY = frozenset({"ddpg-shipped"})
 
-COMPARE_METHODS = ("local", "fly-and-serve", "sca", "ddpg", "ddpg-shipped", "td3", "sac")
+COMPARE_METHODS = (
+    "local",
+    "fly-and-serve",
+    "shared-hover",
+    "sca",
+    "ddpg",
+    "ddpg-shipped",
+    "td3",
+    "sac",
+)
 
 
 @dataclass(frozen=True)
@@ -102,13 +111,13 @@ def run_compare(
         "seeds": list(chosen.seeds),
         "methods": methods,
     }
-    study = prepare_study_dir(out_dir, scenario, config)
     cells = compare_cells(dataclasses.replace(chosen, methods=methods))
-    rows = run_grid(
+    study, rows = run_study(
+        out_dir,
+        scenario,
+        config,
         cells,
         run_cell,
-        study,
-        config,
         workers=workers,
         backend=backend,
         address=address,

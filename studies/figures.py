@@ -28,7 +28,7 @@ import pandas as pd
 from model.atomic import atomic_path
 from model.plan import Plan
 from model.scenario import Scenario
-from studies.grid import Cell, cell_file, prepare_study_dir, run_grid
+from studies.grid import Cell, cell_file, run_study
 from studies.methods import run_cell
 from studies.presets import method_settings
 from studies.tables import write_csv
@@ -289,15 +289,14 @@ def run_figure(
         "preset": preset,
         "methods": method_settings(preset, methods),
     }
-    study = prepare_study_dir(
-        Path("results") / name if out_dir is None else out_dir, scenario, config
-    )
+    out_dir = Path("results") / name if out_dir is None else out_dir
     cells = figure.grid(preset, methods)
-    rows = run_grid(
+    study, rows = run_study(
+        out_dir,
+        scenario,
+        config,
         cells,
         run_cell,
-        study,
-        config,
         workers=workers,
         backend=backend,
         address=address,

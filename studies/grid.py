@@ -36,6 +36,7 @@ __all__ = [
     "StudyConfigError",
     "prepare_study_dir",
     "run_grid",
+    "run_study",
 ]
 
 BACKENDS = ("local", "ray")
@@ -276,6 +277,25 @@ def run_grid(
             _store(study, cell, result)
             bar.update()
     return [load_row(study, cell) for cell in cells]
+
+
+def run_study(
+    out_dir,
+    scenario: Scenario,
+    config: dict,
+    cells: Iterable[Cell],
+    cell_function: CellFunction,
+    **execution,
+) -> tuple[Path, list[dict]]:
+    """`prepare_study_dir`, then `run_grid` (``execution``: workers, backend, address, ...).
+
+    Returns
+    -------
+    (Path, list of dict)
+        The study directory and every cell's row.
+    """
+    study = prepare_study_dir(out_dir, scenario, config)
+    return study, run_grid(cells, cell_function, study, config, **execution)
 
 
 def _execute(todo, cell_function, config, scenario_toml, workers, backend, address):

@@ -59,12 +59,17 @@ def _local(scenario: Scenario, scheme: str, seed: int, settings: dict) -> Method
     return MethodRun(plan, time.perf_counter() - start)
 
 
-def _fly_and_serve(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
-    from solvers.baselines import fly_and_serve_plan
+def _heuristic(name: str) -> MethodFunction:
+    """One of the feasible heuristics of `solvers.baselines` (`fly_and_serve_plan`, ...)."""
 
-    start = time.perf_counter()
-    plan = fly_and_serve_plan(scenario, scheme)
-    return MethodRun(plan, time.perf_counter() - start)
+    def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+        import solvers.baselines
+
+        start = time.perf_counter()
+        plan = getattr(solvers.baselines, name)(scenario, scheme)
+        return MethodRun(plan, time.perf_counter() - start)
+
+    return run
 
 
 def _sca(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
@@ -195,7 +200,8 @@ def _stable_baselines_peer(algorithm: str) -> MethodFunction:
 
 METHODS: dict[str, MethodFunction] = {
     "local": _local,
-    "fly-and-serve": _fly_and_serve,
+    "fly-and-serve": _heuristic("fly_and_serve_plan"),
+    "shared-hover": _heuristic("shared_hover_plan"),
     "sca": _sca,
     "ddpg": _ddpg,
     "ddpg-shipped": _ddpg_shipped,

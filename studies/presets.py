@@ -18,6 +18,7 @@ METHOD_SETTINGS: dict[str, dict[str, dict]] = {
     "quick": {
         "local": {},
         "fly-and-serve": {},
+        "shared-hover": {},
         "sca": {"max_iter": 1},
         "ddpg": {"episodes": 2, "max_slots": 40},
         "ddpg-shipped": {},
@@ -27,6 +28,7 @@ METHOD_SETTINGS: dict[str, dict[str, dict]] = {
     "default": {
         "local": {},
         "fly-and-serve": {},
+        "shared-hover": {},
         "sca": {"max_iter": 8},
         "ddpg": {"episodes": 30},
         "ddpg-shipped": {},
@@ -36,6 +38,7 @@ METHOD_SETTINGS: dict[str, dict[str, dict]] = {
     "paper": {
         "local": {},
         "fly-and-serve": {},
+        "shared-hover": {},
         "sca": {"max_iter": 20},
         "ddpg": {"episodes": 1000},
         "ddpg-shipped": {},

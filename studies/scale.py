@@ -17,7 +17,7 @@ import pandas as pd
 
 from model.atomic import atomic_path
 from model.scenario import Scenario
-from studies.grid import Cell, prepare_study_dir, run_grid
+from studies.grid import Cell, run_study
 from studies.methods import run_cell
 from studies.presets import method_settings
 from studies.tables import write_csv
@@ -84,21 +84,19 @@ def run_scale(
     """Run (or resume) the scale study; writes ``scale.csv`` and ``scale.png``."""
     scenario = Scenario() if scenario is None else scenario
     config = {"study": "scale", "preset": preset, "methods": method_settings(preset, methods)}
-    study = prepare_study_dir(out_dir, scenario, config)
-    cells = scale_cells(preset, methods)
-    runs = pd.DataFrame(
-        run_grid(
-            cells,
-            run_cell,
-            study,
-            config,
-            workers=workers,
-            backend=backend,
-            address=address,
-            progress=progress,
-            description="scale",
-        )
+    study, rows = run_study(
+        out_dir,
+        scenario,
+        config,
+        scale_cells(preset, methods),
+        run_cell,
+        workers=workers,
+        backend=backend,
+        address=address,
+        progress=progress,
+        description="scale",
     )
+    runs = pd.DataFrame(rows)
     _draw(study, runs)
     write_csv(runs, study / "scale.csv")
     echo(f"wrote {study / 'scale.csv'} and {study / 'scale.png'}")

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from model.evaluate import VIOLATION_KINDS
-from studies.compare import run_compare
+from studies.compare import COMPARE_METHODS, run_compare
 from studies.figures import FIGURES, run_figure
 from studies.grid import Cell, prepare_study_dir, run_grid
 from studies.methods import run_cell
@@ -46,15 +46,7 @@ def test_quick_compare_tables(quick_compare):
     written = pd.read_csv(out / "runs.csv")
     assert len(written) == len(runs) and len(pd.read_csv(out / "summary.csv")) == len(summary)
     assert set(RUN_COLUMNS) <= set(written.columns)
-    assert set(written["method"]) == {
-        "local",
-        "fly-and-serve",
-        "sca",
-        "ddpg",
-        "ddpg-shipped",
-        "td3",
-        "sac",
-    }
+    assert set(written["method"]) == set(COMPARE_METHODS)
     assert set(written["layout"]) == {"paper", "random-0"}
     table = pd.read_csv(out / "summary.csv")
     for column in (
@@ -119,17 +111,17 @@ def test_a_killed_study_resumes_without_recomputing(tmp_path):
     )
     cells = out / "cells"
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(cells.glob("*.json"))) < 8:
+    while time.monotonic() < deadline and len(list(cells.glob("*.json"))) < 10:
         time.sleep(0.05)
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
     finished = {p: p.stat().st_mtime_ns for p in cells.glob("*.json")}
-    assert 8 <= len(finished) < 28, "the kill should land mid-study"
+    assert 10 <= len(finished) < 32, "the kill should land mid-study"
     again = subprocess.run(command, capture_output=True, text=True, check=True)
-    assert f"resuming: {len(finished)} of 28 cells already done" in again.stdout + again.stderr
+    assert f"resuming: {len(finished)} of 32 cells already done" in again.stdout + again.stderr
     assert {p: p.stat().st_mtime_ns for p in finished} == finished  # untouched
-    assert len(list(cells.glob("*.json"))) == 28
-    assert len(pd.read_csv(out / "runs.csv")) == 28
+    assert len(list(cells.glob("*.json"))) == 32
+    assert len(pd.read_csv(out / "runs.csv")) == 32
 
 
 def _grid(study_dir: Path, backend: str, workers: int) -> pd.DataFrame:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -184,25 +185,43 @@ def baseline_local(scenario_file: Path | None, output: Path) -> None:
     _write_plan(local_plan(read_scenario(scenario_file)), output)
 
 
-@baseline.command("fly-and-serve")
-@SCENARIO_OPTION
-@SCHEME_OPTION
-@PLAN_OUTPUT_OPTION
-def baseline_fly_and_serve(scenario_file: Path | None, scheme: str, output: Path) -> None:
-    """Greedy heuristic: visit the users, let every secure user transmit at full power."""
-    from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan
+def _heuristic_command(name: str, function_name: str, summary: str) -> None:
+    @baseline.command(name, help=summary)
+    @SCENARIO_OPTION
+    @SCHEME_OPTION
+    @PLAN_OUTPUT_OPTION
+    def command(scenario_file: Path | None, scheme: str, output: Path) -> None:
+        import solvers.baselines
 
-    try:
-        plan = fly_and_serve_plan(read_scenario(scenario_file), scheme)
-    except NoFeasiblePlanError as error:
-        raise click.ClickException(str(error)) from None
-    _write_plan(plan, output)
+        generate = getattr(solvers.baselines, function_name)
+        try:
+            plan = generate(read_scenario(scenario_file), scheme)
+        except solvers.baselines.NoFeasiblePlanError as error:
+            raise click.ClickException(str(error)) from None
+        _write_plan(plan, output)
+
+
+_heuristic_command(
+    "fly-and-serve",
+    "fly_and_serve_plan",
+    "Greedy heuristic: visit the users, let every secure user transmit at full power.",
+)
+_heuristic_command(
+    "shared-hover",
+    "shared_hover_plan",
+    "Hover where the users left finish soonest together; suits TDMA.",
+)
 
 
 # --- studies ----------------------------------------------------------------------------------
 @main.group()
 def study() -> None:
     """Run every method on the same scenarios; tables as CSV, the paper's figures."""
+
+
+def _cores() -> int:
+    """The CPU cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 def study_options(default_out: str, presets):
@@ -229,8 +248,8 @@ def study_options(default_out: str, presets):
             click.option(
                 "--workers",
                 type=click.IntRange(min=1),
-                default=1,
-                show_default=True,
+                default=_cores(),
+                show_default="the cores available",
                 help="Cells run in parallel, one thread each.",
             ),
             click.option(
