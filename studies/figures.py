@@ -33,7 +33,7 @@ from studies.methods import run_cell
 from studies.presets import method_settings
 from studies.tables import write_csv
 
-__all__ = ["FIGURES", "run_figure"]
+__all__ = ["FIGURES", "plot_convergence", "plot_lines", "run_figure"]
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def _method_label(method: str, scheme: str) -> str:
     return method if scheme == "none" else f"{method} {scheme.upper()}"
 
 
-def _lines(axis, table: pd.DataFrame, x: str, y: str, group, label) -> None:
+def plot_lines(axis, table: pd.DataFrame, x: str, y: str, group, label) -> None:
     """Mean over seeds per group, labelled by ``label(*group_values)``; hollow markers where a
     run was infeasible."""
     for keys, members in table.groupby(list(group), sort=False):
@@ -82,8 +82,8 @@ def _lines(axis, table: pd.DataFrame, x: str, y: str, group, label) -> None:
             hollow.index,
             hollow["value"],
             "o",
+            color=line.get_color(),  # given, so the colour cycle does not move on
             markerfacecolor="white",
-            markeredgecolor=line.get_color(),
         )
 
 
@@ -107,9 +107,26 @@ def _draw_convergence(study, cells, runs, scenario) -> pd.DataFrame:
     if not logs:
         raise RuntimeError("convergence needs a trained method (ddpg) that writes a training log")
     table = pd.concat(logs, ignore_index=True)
+    labels = [
+        f"{_method_label(method, scheme)}, w1 = {weight:g}"
+        for method, scheme, weight in table[["method", "scheme", "energy_weight"]].itertuples(
+            index=False
+        )
+    ]
+    plot_convergence(table.assign(label=labels), study / "convergence.png")
+    return table
+
+
+def plot_convergence(logs: pd.DataFrame, path: Path) -> None:
+    """Fig. 3's two panels from training logs: return and cost per episode, one line per
+    ``label``, smoothed by a running mean over a twentieth of the episodes.
+
+    ``logs`` has the columns ``label``, ``episode``, ``return`` and ``cost`` (a `drl.ddpg`
+    training log with a label added); `runs/plot_convergence.py` draws the paper-budget runs
+    with it.
+    """
     figure, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for (method, scheme, weight), log in table.groupby(["method", "scheme", "energy_weight"]):
-        label = f"{_method_label(method, scheme)}, w1 = {weight:g}"
+    for label, log in logs.groupby("label", sort=False):
         window = max(1, len(log) // 20)
         for axis, column in zip(axes, ("return", "cost"), strict=True):
             smooth = log[column].rolling(window, min_periods=1).mean()
@@ -117,8 +134,7 @@ def _draw_convergence(study, cells, runs, scenario) -> pd.DataFrame:
     axes[0].set(xlabel="episode", ylabel="accumulated reward", title="(a) accumulated reward")
     axes[1].set(xlabel="episode", ylabel="average cost U_c", title="(b) average cost")
     axes[1].legend(fontsize=8)
-    _save(figure, study / "convergence.png")
-    return table
+    _save(figure, path)
 
 
 # --- Fig. 4: weights ---------------------------------------------------------------------------
@@ -144,7 +160,7 @@ def _draw_weights(study, cells, runs, scenario) -> pd.DataFrame:
         labels = [_method_label(m, s).replace(" ", "\n") for m, s in means.index]
         axis.bar(labels, means["delay_cost"], label="delay cost")
         axis.bar(labels, means["energy_cost"], bottom=means["delay_cost"], label="energy cost")
-        axis.set(title=f"w1 = {weight:g}", ylabel="cost", yscale="log")
+        axis.set(title=f"w1 = {weight:g}", ylabel="cost", yscale="log", ylim=(1.0, None))
         axis.tick_params(axis="x", labelsize=8)
     axes[0][0].legend(fontsize=8)
     _save(figure, study / "weights.png")
@@ -159,7 +175,10 @@ def _trajectory_grid(preset: str, methods) -> list[Cell]:
 def _draw_trajectory(study, cells, runs, scenario) -> pd.DataFrame:
     paths = []
     for cell in cells:
-        plan = Plan.from_csv(cell_file(study, cell, "plan.csv"))
+        plan_file = cell_file(study, cell, "plan.csv")
+        if not plan_file.exists():  # the method found no plan (its row says why)
+            continue
+        plan = Plan.from_csv(plan_file)
         positions = plan.positions_m
         paths.append(
             pd.DataFrame(
@@ -173,6 +192,8 @@ def _draw_trajectory(study, cells, runs, scenario) -> pd.DataFrame:
                 }
             )
         )
+    if not paths:
+        raise RuntimeError("trajectory: no method handed over a plan; runs.csv says why")
     table = pd.concat(paths, ignore_index=True)
     figure = plt.figure(figsize=(11, 4.8))
     axis3 = figure.add_subplot(1, 2, 1, projection="3d")
@@ -209,7 +230,7 @@ def _data_size_grid(preset: str, methods) -> list[Cell]:
 def _draw_data_size(study, cells, runs, scenario) -> pd.DataFrame:
     table = runs.assign(task_mbit=runs["task_bits"] / 1e6)
     figure, axis = plt.subplots(figsize=(6, 4))
-    _lines(axis, table, "task_mbit", "cost", ("method", "scheme"), _method_label)
+    plot_lines(axis, table, "task_mbit", "cost", ("method", "scheme"), _method_label)
     axis.set(xlabel="task size L_k (Mbit)", ylabel="average cost U_c", yscale="log")
     axis.legend(fontsize=8)
     _save(figure, study / "data-size.png")
@@ -232,7 +253,7 @@ def _secrecy_grid(preset: str, methods) -> list[Cell]:
 def _draw_secrecy(study, cells, runs, scenario) -> pd.DataFrame:
     table = runs.assign(min_secrecy_mbps=runs["min_secrecy_rate_bps"] / 1e6)
     figure, axis = plt.subplots(figsize=(6, 4))
-    _lines(
+    plot_lines(
         axis,
         table,
         "min_secrecy_mbps",
@@ -249,7 +270,8 @@ def _draw_secrecy(study, cells, runs, scenario) -> pd.DataFrame:
 FIGURES: dict[str, Figure] = {
     "convergence": Figure("convergence", ("ddpg",), _convergence_grid, _draw_convergence),
     "weights": Figure("weights", ("local", "sca", "ddpg"), _weights_grid, _draw_weights),
-    "trajectory": Figure("trajectory", ("sca", "ddpg"), _trajectory_grid, _draw_trajectory),
+    # The paper's Fig. 5 shows its trained agent: the policies trained with the paper's budget.
+    "trajectory": Figure("trajectory", ("sca", "ddpg-shipped"), _trajectory_grid, _draw_trajectory),
     "data-size": Figure("data-size", ("local", "sca", "ddpg"), _data_size_grid, _draw_data_size),
     "secrecy": Figure("secrecy", ("sca", "ddpg"), _secrecy_grid, _draw_secrecy),
 }

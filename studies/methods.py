@@ -7,6 +7,10 @@ other method's, so the rows of a study differ only in the method.
 `solve_time_s` is the time a method needs before its first decision (an optimiser's solve, an
 agent's training); `decision_time_us` is the time per slot decision when the plan is executed
 online (a policy's forward pass), and empty (NaN) for methods that hand over a precomputed plan.
+
+A method that finds no plan at all (`NoFeasiblePlanError`, e.g. SCA/BCD without a feasible
+start) is a result, not a crash of the study: its row has ``feasible = False``, empty metrics,
+no plan file and the method's reason in ``no_plan``, which is empty for every other row.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from model.evaluate import VIOLATION_KINDS, Evaluation, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
 from model.scenario_file import scenario_from_mapping
+from solvers.baselines import NoFeasiblePlanError
 from studies.grid import Cell, CellResult
 
 # Where `ddpg-shipped` finds its policies: the repository's runs/ folder.
@@ -240,6 +245,17 @@ def evaluation_row(evaluation: Evaluation) -> dict:
     return row
 
 
+def _no_plan_row(reason: str, solve_time_s: float) -> dict:
+    """The columns of `evaluation_row` for a method that handed over no plan."""
+    row = {name: math.nan for name in ("cost", "energy_J", "delay_s", "unfinished_bits")}
+    row["uav_energy_J"] = math.nan
+    for kind in VIOLATION_KINDS:
+        row[f"violations_{kind}"] = math.nan
+    row.update(feasible=False, num_slots=math.nan)
+    row.update(solve_time_s=solve_time_s, decision_time_us=math.nan, no_plan=reason)
+    return row
+
+
 def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
     """Run one cell: build its scenario, run its method, judge the plan with `evaluate`."""
     base = scenario_from_mapping(tomllib.loads(scenario_toml), "study scenario")
@@ -251,13 +267,19 @@ def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
             f"method {cell.method!r} is not known; allowed: {', '.join(METHODS)}"
         ) from None
     settings = config.get("methods", {}).get(cell.method, {})
-    run = method(scenario, cell.scheme, cell.seed, settings)
+    row = cell.describe()
+    start = time.perf_counter()
+    try:
+        run = method(scenario, cell.scheme, cell.seed, settings)
+    except NoFeasiblePlanError as error:
+        row.update(_no_plan_row(str(error), time.perf_counter() - start))
+        return CellResult(row=row, files={})
     judged_scheme = "noma" if cell.scheme == "none" else cell.scheme
     evaluation = evaluate(scenario, run.plan, judged_scheme)
-    row = cell.describe()
     row.update(evaluation_row(evaluation))
     row["solve_time_s"] = run.solve_time_s
     row["decision_time_us"] = run.decision_time_us
+    row["no_plan"] = ""
     buffer = io.StringIO()
     run.plan.to_frame().to_csv(buffer, index=False)
     return CellResult(row=row, files={"plan.csv": buffer.getvalue(), **run.files})

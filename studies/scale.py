@@ -17,6 +17,7 @@ import pandas as pd
 
 from model.atomic import atomic_path
 from model.scenario import Scenario
+from studies.figures import plot_lines
 from studies.grid import Cell, run_study
 from studies.methods import run_cell
 from studies.presets import method_settings
@@ -48,17 +49,19 @@ def scale_cells(preset: str, methods, scheme: str = "noma") -> list[Cell]:
 
 
 def _draw(study: Path, runs: pd.DataFrame) -> None:
+    """Cost and runtime against K and against the budget; hollow where a run is infeasible. A
+    method that found no plan has no point: its time to give up is no solve time."""
+    found = runs.get("no_plan", pd.Series("", index=runs.index)).fillna("").astype(str) == ""
+    runs = runs.assign(plotted_time_s=runs["solve_time_s"].where(found))
     figure, axes = plt.subplots(2, 2, figsize=(10, 7))
     for column, (cost_axis, time_axis), unit in (
         ("num_users", axes[:, 0], 1.0),
         ("uav_energy_budget_j", axes[:, 1], 1e3),
     ):
         sweep = runs.dropna(subset=[column])
-        for method, members in sweep.groupby("method", sort=False):
-            members = members.sort_values(column)
-            x = members[column] / unit
-            cost_axis.plot(x, members["cost"], marker="o", label=method)
-            time_axis.plot(x, members["solve_time_s"], marker="o", label=method)
+        sweep = sweep.assign(x=sweep[column] / unit)
+        plot_lines(cost_axis, sweep, "x", "cost", ("method",), str)
+        plot_lines(time_axis, sweep, "x", "plotted_time_s", ("method",), str)
         label = "users K" if column == "num_users" else "UAV energy budget (kJ)"
         cost_axis.set(xlabel=label, ylabel="average cost U_c", yscale="log")
         time_axis.set(xlabel=label, ylabel="solve / training time (s)", yscale="log")

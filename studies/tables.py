@@ -43,12 +43,20 @@ def _interval(values: np.ndarray) -> tuple[float, float, float, float]:
     return mean, std, mean - half, mean + half
 
 
+def _no_plan_count(members: pd.DataFrame) -> int:
+    """Runs whose method handed over no plan (a reason in ``no_plan``)."""
+    if "no_plan" not in members:
+        return 0
+    return int(members["no_plan"].fillna("").astype(str).str.len().gt(0).sum())
+
+
 def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFrame:
     """Per method and scheme: mean, std and 95% CI of each metric over layouts and seeds.
 
     `cost_ratio_to_best` divides each group's mean cost by the lowest mean cost among the groups
     whose every run is feasible (infeasible runs leave data unfinished or break a constraint, so
-    their cost is no achievement); `feasible_runs` says how many of the `runs` were feasible.
+    their cost is no achievement); `feasible_runs` says how many of the `runs` were feasible and
+    `no_plan_runs` how many handed over no plan at all (left out of every mean).
     """
     rows = []
     violation_columns = [c for c in runs.columns if c.startswith("violations_")]
@@ -56,13 +64,16 @@ def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFra
         row = dict(zip(group, keys, strict=True))
         row["runs"] = len(members)
         row["feasible_runs"] = int(members["feasible"].astype(bool).sum())
+        row["no_plan_runs"] = _no_plan_count(members)
         for metric in SUMMARY_METRICS:
             mean, std, low, high = _interval(members[metric].to_numpy(dtype=float))
             row[f"{metric}_mean"] = mean
             row[f"{metric}_std"] = std
             row[f"{metric}_ci95_low"] = low
             row[f"{metric}_ci95_high"] = high
-        row["violation_slots_mean"] = float(members[violation_columns].sum(axis=1).mean())
+        # min_count keeps a run without a plan out of the mean instead of counting it as 0.
+        per_run = members[violation_columns].sum(axis=1, min_count=1)
+        row["violation_slots_mean"] = float(per_run.mean())
         rows.append(row)
     summary = pd.DataFrame(rows)
     feasible = summary["feasible_runs"] == summary["runs"]
@@ -90,4 +101,10 @@ def format_table(summary: pd.DataFrame) -> str:
             f"{row.delay_s_mean:>9.4g} {row.energy_J_mean:>9.4g} "
             f"{row.violation_slots_mean:>6.3g} {row.solve_time_s_mean:>9.3g}"
         )
+    if "no_plan_runs" in summary:
+        for row in summary[summary["no_plan_runs"] > 0].itertuples(index=False):
+            lines.append(
+                f"{row.method} {row.scheme}: {row.no_plan_runs} of {row.runs} run(s) found no "
+                "plan (runs.csv, column no_plan, says why)"
+            )
     return "\n".join(lines)

@@ -5,10 +5,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from model.evaluate import VIOLATION_KINDS
 from model.plan import Plan
+from model.scenario_file import scenario_to_toml
 from studies.grid import Cell, CellResult, StudyConfigError, prepare_study_dir, run_grid
 from studies.security import eavesdropper_positions, insecure_fraction
-from studies.tables import summarize_runs
+from studies.tables import format_table, summarize_runs
 
 TIMING = ["solve_time_s", "decision_time_us"]
 
@@ -83,3 +85,27 @@ def test_security_of_secure_and_insecure_plans(scenario):
     loud = Plan(path, np.full((slots, 5), 0.1), np.zeros((slots, 5)))
     count, fraction, worst = insecure_fraction(scenario, loud, "noma", positions)
     assert count == 20 and fraction > 0.0 and worst >= fraction
+
+
+def test_a_method_without_a_plan_is_a_row_not_a_crash(scenario):
+    # No user can be secure anywhere and local computing outlasts the UAV: SCA/BCD finds no
+    # start. The study keeps the cell as a result with the reason.
+    from studies.methods import run_cell
+
+    cell = Cell("sca", "noma", "paper", 0, (("min_secrecy_rate_bps", 5e7),))
+    result = run_cell(cell, {}, scenario_to_toml(scenario))
+    row = result.row
+    assert "user 1" in row["no_plan"] and "(ratesec)" in row["no_plan"]
+    assert row["feasible"] is False and np.isnan(row["cost"]) and np.isnan(row["violations_speed"])
+    assert "plan.csv" not in result.files and row["solve_time_s"] >= 0.0
+    runs = pd.DataFrame(
+        [
+            row,
+            {**row, "no_plan": "", "cost": 3.0, "feasible": True}
+            | {f"violations_{kind}": 0 for kind in VIOLATION_KINDS},
+        ]
+    )
+    summary = summarize_runs(runs).iloc[0]
+    assert summary["no_plan_runs"] == 1 and summary["feasible_runs"] == 1
+    assert summary["cost_mean"] == 3.0 and summary["violation_slots_mean"] == 0.0
+    assert "1 of 2 run(s) found no plan" in format_table(summarize_runs(runs))

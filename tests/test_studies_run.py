@@ -31,6 +31,7 @@ RUN_COLUMNS = [
     "uav_energy_J",
     *(f"violations_{kind}" for kind in VIOLATION_KINDS),
     *TIMING,
+    "no_plan",
 ]
 
 
