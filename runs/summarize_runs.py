@@ -16,7 +16,8 @@ from pathlib import Path
 import pandas as pd
 
 from drl.ddpg import LOG_FILE, greedy_plan, load_agent
-from model.evaluate import VIOLATION_KINDS, evaluate
+from model.evaluate import evaluate
+from studies.methods import evaluation_row
 
 RUNS = Path(__file__).resolve().parent
 
@@ -33,16 +34,8 @@ def summarize(run_dir: Path) -> dict:
         "episodes": agent.episodes,
         "steps": int(log["steps"].sum()),
         "training_min": float(log["wall_time_s"].iloc[-1]) / 60,
-        "cost": result.cost,
-        "energy_j": result.energy_j,
-        "delay_s": result.delay_s,
-        "unfinished_bits": result.unfinished_bits,
-        "uav_energy_j": result.uav_energy_j,
-        "slots": result.num_slots,
-        "feasible": result.feasible,
     }
-    for kind in VIOLATION_KINDS:
-        row[f"violations_{kind}"] = result.violations[kind].slots
+    row.update(evaluation_row(result))  # the columns of every study table
     return row
 
 
@@ -50,8 +43,8 @@ def main() -> None:
     dirs = [Path(arg) for arg in sys.argv[1:]] or sorted(RUNS.glob("ddpg-*"))
     table = pd.DataFrame([summarize(d) for d in dirs if (d / "policy.pt").exists()])
     table.to_csv(RUNS / "summary.csv", index=False)
-    shown = table.drop(columns=["uav_energy_j"]).round(
-        {"training_min": 1, "cost": 2, "energy_j": 2, "delay_s": 1}
+    shown = table.drop(columns=["uav_energy_J"]).round(
+        {"training_min": 1, "cost": 2, "energy_J": 2, "delay_s": 1}
     )
     print(shown.to_string(index=False))
 
