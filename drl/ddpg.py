@@ -39,7 +39,7 @@ from torch import nn
 from tqdm import tqdm
 
 from drl.env import DEFAULT_MAX_SLOTS, SILENCE_THRESHOLD, UavMecEnv, action_size, observation_size
-from model.atomic import atomic_path
+from model.atomic import atomic_path, atomic_write_text
 from model.evaluate import VIOLATION_KINDS, Evaluation
 from model.plan import Plan
 from model.scenario import Scenario
@@ -547,6 +547,23 @@ class TrainedAgent:
         return actor_action(self.actor, observation, self.config.device)
 
 
+def read_saved(path: Path, device: str) -> dict:
+    """A ``policy.pt`` or ``checkpoint.pt`` written by `train`; ValueError naming the file if it
+    is anything else (another file, a truncated one, another format)."""
+    try:
+        saved = torch.load(path, map_location=device, weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as error:  # torch raises many kinds for a file that is not its own
+        raise ValueError(
+            f"{path} is not a uavmec DDPG checkpoint: torch cannot read it "
+            f"({type(error).__name__}: {error})"
+        ) from None
+    if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a uavmec DDPG checkpoint (format {CHECKPOINT_FORMAT})")
+    return saved
+
+
 def load_agent(path, device: str = "cpu") -> TrainedAgent:
     """The actor of a run: a ``policy.pt`` or ``checkpoint.pt`` file, or a run directory.
 
@@ -560,9 +577,7 @@ def load_agent(path, device: str = "cpu") -> TrainedAgent:
     path = Path(path)
     if path.is_dir():
         path = path / POLICY_FILE
-    saved = torch.load(path, map_location=device, weights_only=True)
-    if saved.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a uavmec DDPG checkpoint (format {CHECKPOINT_FORMAT})")
+    saved = read_saved(path, device)
     config = dataclasses.replace(DDPGConfig.from_dict(saved["config"]), device=device)
     scenario = Scenario(**saved["scenario"])
     k = scenario.num_users
@@ -751,7 +766,7 @@ def run_settings(out_dir) -> tuple[Scenario, str, DDPGConfig]:
     path = Path(out_dir) / CHECKPOINT_FILE
     if not path.exists():
         raise FileNotFoundError(f"{out_dir}: no {CHECKPOINT_FILE} to resume from")
-    saved = torch.load(path, map_location="cpu", weights_only=True)
+    saved = read_saved(path, "cpu")
     return Scenario(**saved["scenario"]), saved["scheme"], DDPGConfig.from_dict(saved["config"])
 
 
@@ -833,7 +848,7 @@ def train(
     if resume:
         if not checkpoint_path.exists():
             raise FileNotFoundError(f"{out}: no {CHECKPOINT_FILE} to resume from")
-        saved = torch.load(checkpoint_path, map_location=config.device, weights_only=True)
+        saved = read_saved(checkpoint_path, config.device)
         _check_same_run(saved, scenario, scheme, config)
         agent.load_state_dict(saved["agent"])
         buffer.load_state_dict(saved["replay_buffer"])
@@ -853,8 +868,7 @@ def train(
         out.mkdir(parents=True, exist_ok=True)
         save_scenario(scenario, out / "scenario.toml", overwrite=True)
         settings = {"scheme": scheme, "config": config.to_dict()}
-        with atomic_path(out / "config.json") as temporary:
-            temporary.write_text(json.dumps(settings, indent=2) + "\n", encoding="utf-8")
+        atomic_write_text(out / "config.json", json.dumps(settings, indent=2) + "\n")
 
     def checkpoint() -> None:
         """Save checkpoint.pt and policy.pt, and log the greedy policy's episode."""

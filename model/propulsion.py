@@ -5,12 +5,39 @@ from __future__ import annotations
 import numpy as np
 
 
+def blade_power_w(speed_mps, scenario):
+    """Blade-profile term of P_v(v): P_0 (1 + 3 v^2 / U_tip^2). [W]"""
+    v = speed_mps
+    return scenario.blade_profile_power_w * (
+        1.0 + (3.0 / scenario.rotor_tip_speed_mps**2) * (v * v)
+    )
+
+
+def induced_power_w(speed_mps, scenario):
+    """Induced term of P_v(v): P_i (sqrt(1 + v^4 / (4 v_0^4)) - v^2 / (2 v_0^2))^(1/2). [W]"""
+    v2 = speed_mps * speed_mps
+    v0_2 = scenario.hover_induced_speed_mps**2
+    return scenario.induced_power_w * np.sqrt(
+        np.sqrt(1.0 + (1.0 / (4.0 * v0_2 * v0_2)) * (v2 * v2)) - (1.0 / (2.0 * v0_2)) * v2
+    )
+
+
+def parasite_power_w(speed_mps, scenario):
+    """Parasite term of P_v(v): (1/2) d_0 rho s A v^3. [W]"""
+    s = scenario
+    v = speed_mps
+    coefficient = (
+        0.5 * s.fuselage_drag_ratio * s.air_density_kgpm3 * s.rotor_solidity * s.rotor_disc_area_m2
+    )
+    return coefficient * ((v * v) * v)
+
+
 def propulsion_power_w(speed_mps, scenario):
     """Propulsion power P_v(v) of the rotary-wing UAV flying straight at speed v.
 
     Eq. of E_S^fly (Section II-B), from Zeng et al. 2019, eq. (12): blade profile, induced and
-    parasite power. P_v(0) = P_0 + P_i (hover); with Table I's constants its minimum is near
-    10.2 m/s.
+    parasite power (`blade_power_w`, `induced_power_w`, `parasite_power_w`). P_v(0) = P_0 + P_i
+    (hover); with Table I's constants its minimum is near 10.2 m/s.
 
     Parameters
     ----------
@@ -24,18 +51,18 @@ def propulsion_power_w(speed_mps, scenario):
     numpy.ndarray
         Propulsion power. [W]
     """
-    s = scenario
-    v = speed_mps
-    v2 = v * v
-    v0_2 = s.hover_induced_speed_mps**2
-    blade = s.blade_profile_power_w * (1.0 + (3.0 / s.rotor_tip_speed_mps**2) * v2)
-    induced = s.induced_power_w * np.sqrt(
-        np.sqrt(1.0 + (1.0 / (4.0 * v0_2 * v0_2)) * (v2 * v2)) - (1.0 / (2.0 * v0_2)) * v2
+    return (
+        blade_power_w(speed_mps, scenario)
+        + induced_power_w(speed_mps, scenario)
+        + parasite_power_w(speed_mps, scenario)
     )
-    parasite_coefficient = (
-        0.5 * s.fuselage_drag_ratio * s.air_density_kgpm3 * s.rotor_solidity * s.rotor_disc_area_m2
-    )
-    return blade + induced + parasite_coefficient * (v2 * v)
+
+
+def cheapest_propulsion_power_w(scenario, samples: int = 201) -> float:
+    """The least P_v(v) over `samples` evenly spaced speeds in [0, V_max]: what the UAV spends
+    per second at best, so the budget over it bounds how long any mission lasts. [W]"""
+    speeds = np.linspace(0.0, scenario.max_speed_mps, samples)
+    return float(np.min(propulsion_power_w(speeds, scenario)))
 
 
 def flight_energy_j(propulsion_power_w_, slot_s):

@@ -176,6 +176,12 @@ def _above(value, limit: float):
     return over * (over > FEASIBILITY_RTOL * abs(limit))
 
 
+def secrecy_shortfall_bps(secrecy_rate_bps, scenario):
+    """How far a secrecy rate falls below R_min^sec, zero within `FEASIBILITY_RTOL`: a
+    transmission with a positive shortfall breaks eq. (ratesec). [bit/s]"""
+    return _above(-secrecy_rate_bps, -scenario.min_secrecy_rate_bps)
+
+
 def _outside(value, low: float, high: float):
     """How far `value` lies outside [low, high], zero within `FEASIBILITY_RTOL` of the range."""
     over = np.maximum(value - high, low - value)
@@ -248,7 +254,7 @@ def slot_flows(
     secrecy = secrecy_rate_bps(at_uav, at_eve)
 
     # Rule 2: only secure transmissions are credited.
-    secrecy_shortfall = _above(-secrecy, -s.min_secrecy_rate_bps) * transmitting
+    secrecy_shortfall = secrecy_shortfall_bps(secrecy, s) * transmitting
     credited = transmitting & (secrecy_shortfall == 0.0)
     off_bits = offloaded_bits(secrecy * credited, s.slot_s)
 

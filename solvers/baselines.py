@@ -15,7 +15,7 @@ import numpy as np
 from model.computing import local_bits
 from model.geometry import distance_to_disk_m, horizontal_distance_m
 from model.plan import Plan
-from model.propulsion import propulsion_power_w
+from model.propulsion import cheapest_propulsion_power_w, propulsion_power_w
 from model.transition import check_scheme, initial_state, layout, slot_flows, slot_transition
 
 __all__ = ["NoFeasiblePlanError", "fly_and_serve_plan", "local_plan", "shared_hover_plan"]
@@ -32,7 +32,9 @@ def local_plan(scenario) -> Plan:
     its trajectory is not judged; the plan lasts the ceil(L_k C_k / (F_max delta_t)) slots the
     users need (2000 slots, 1000 s, at the defaults).
     """
-    bits_per_slot = scenario.max_user_cpu_hz * scenario.slot_s / scenario.user_cycles_per_bit
+    bits_per_slot = local_bits(
+        scenario.max_user_cpu_hz, scenario.slot_s, scenario.user_cycles_per_bit
+    )
     num_slots = math.ceil(scenario.task_bits / bits_per_slot)
     k = scenario.num_users
     return Plan(
@@ -69,7 +71,7 @@ def fly_and_serve_plan(scenario, scheme: str = "noma", max_slots: int | None = N
     check_scheme(scheme)
     s = scenario
     layout_ = layout(s)
-    hover_power_w = s.blade_profile_power_w + s.induced_power_w
+    hover_power_w = float(propulsion_power_w(0.0, s))
     if max_slots is None:
         max_slots = int(s.uav_energy_budget_j / (hover_power_w * s.slot_s))
     cruise_z = max((s.min_altitude_m, s.max_altitude_m), key=lambda z: abs(z - s.eve_altitude_m))
@@ -172,8 +174,7 @@ def shared_hover_plan(scenario, scheme: str = "noma", max_slots: int | None = No
             f"{s.min_eve_distance_m} m from the eavesdropper's disk"
         )
     if max_slots is None:
-        cheapest = float(np.min(propulsion_power_w(np.linspace(0.0, s.max_speed_mps, 201), s)))
-        max_slots = int(s.uav_energy_budget_j / (cheapest * s.slot_s))
+        max_slots = int(s.uav_energy_budget_j / (cheapest_propulsion_power_w(s) * s.slot_s))
     bits_alone = _bits_alone_per_slot(s, layout_, points, scheme)
     bits_locally = local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
     max_step = s.max_speed_mps * s.slot_s

@@ -17,7 +17,7 @@ import pandas as pd
 
 from model.scenario import Scenario
 from studies.grid import Cell, run_study
-from studies.methods import optional_methods_missing, run_cell
+from studies.methods import optional_methods_missing, run_cell, schemes_of
 from studies.presets import method_settings
 from studies.tables import format_table, summarize_runs, write_csv
 
@@ -27,7 +27,6 @@ __all__ = ["PRESETS", "ComparePreset", "compare_cells", "run_compare"]
 # shifts its window grid).
 SEEDLESS = frozenset({"local", "fly-and-serve", "shared-hover", "sca"})
 # Methods that transmit nothing run once, not per scheme.
-SCHEMELESS = frozenset({"local"})
 # Methods tied to the paper's layout: the shipped policies were trained on it.
 PAPER_LAYOUT_ONLY = frozenset({"ddpg-shipped"})
 
@@ -67,11 +66,10 @@ def compare_cells(preset: ComparePreset, methods=None) -> list[Cell]:
     layouts = ["paper"] + [f"random-{i}" for i in range(preset.random_layouts)]
     cells = []
     for method in preset.methods if methods is None else methods:
-        schemes = ("none",) if method in SCHEMELESS else ("noma", "tdma")
         seeds = preset.seeds[:1] if method in SEEDLESS else preset.seeds
         if method in PAPER_LAYOUT_ONLY:
             seeds = SHIPPED_SEEDS
-        for scheme in schemes:
+        for scheme in schemes_of(method):
             for layout in layouts[:1] if method in PAPER_LAYOUT_ONLY else layouts:
                 for seed in seeds:
                     cells.append(Cell(method, scheme, layout, seed))

@@ -13,6 +13,7 @@ constraint is kept in the CSV with ``feasible = False`` and drawn hollow.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,14 +27,15 @@ import numpy as np
 import pandas as pd
 
 from model.atomic import atomic_path
+from model.cost import average_cost
 from model.plan import Plan
 from model.scenario import Scenario
 from studies.grid import Cell, cell_file, run_study
-from studies.methods import run_cell
+from studies.methods import run_cell, schemes_of
 from studies.presets import method_settings
 from studies.tables import write_csv
 
-__all__ = ["FIGURES", "plot_convergence", "plot_lines", "run_figure"]
+__all__ = ["FIGURES", "plot_convergence", "plot_lines", "run_figure", "save_figure"]
 
 
 @dataclass(frozen=True)
@@ -46,21 +48,18 @@ class Figure:
     draw: Callable[[Path, list[Cell], pd.DataFrame, Scenario], pd.DataFrame]
 
 
-def _schemes(method: str) -> tuple[str, ...]:
-    return ("none",) if method == "local" else ("noma", "tdma")
-
-
 def _sweep(methods, parameter: str, values, seeds=(0,), schemes=None) -> list[Cell]:
     cells = []
     for method in methods:
-        for scheme in schemes or _schemes(method):
+        for scheme in schemes or schemes_of(method):
             for value in values:
                 for seed in seeds:
                     cells.append(Cell(method, scheme, "paper", seed, ((parameter, value),)))
     return cells
 
 
-def _save(figure, path: Path) -> None:
+def save_figure(figure, path: Path) -> None:
+    """Lay out, write the PNG atomically and close the figure."""
     figure.tight_layout()
     with atomic_path(path) as temporary:
         figure.savefig(temporary, dpi=130, format="png")
@@ -134,7 +133,7 @@ def plot_convergence(logs: pd.DataFrame, path: Path) -> None:
     axes[0].set(xlabel="episode", ylabel="accumulated reward", title="(a) accumulated reward")
     axes[1].set(xlabel="episode", ylabel="average cost U_c", title="(b) average cost")
     axes[1].legend(fontsize=8)
-    _save(figure, path)
+    save_figure(figure, path)
 
 
 # --- Fig. 4: weights ---------------------------------------------------------------------------
@@ -145,13 +144,11 @@ def _weights_grid(preset: str, methods) -> list[Cell]:
 
 def _draw_weights(study, cells, runs, scenario) -> pd.DataFrame:
     table = runs.copy()
-    k = scenario.num_users
-    table["energy_cost"] = (
-        table["energy_weight"] * scenario.energy_unit_cost * table["energy_J"] / k
-    )
-    table["delay_cost"] = (
-        (1.0 - table["energy_weight"]) * scenario.delay_unit_cost * table["delay_s"] / k
-    )
+    # The two terms of eq. (AverCost), each from the model's own cost with the other set to 0.
+    for weight, rows in table.groupby("energy_weight"):
+        weighted = dataclasses.replace(scenario, energy_weight=weight)
+        table.loc[rows.index, "energy_cost"] = average_cost(rows["energy_J"], 0.0, weighted)
+        table.loc[rows.index, "delay_cost"] = average_cost(0.0, rows["delay_s"], weighted)
     weights = sorted(table["energy_weight"].unique())
     figure, axes = plt.subplots(1, len(weights), figsize=(4 * len(weights), 4), squeeze=False)
     for axis, weight in zip(axes[0], weights, strict=True):
@@ -163,7 +160,7 @@ def _draw_weights(study, cells, runs, scenario) -> pd.DataFrame:
         axis.set(title=f"w1 = {weight:g}", ylabel="cost", yscale="log", ylim=(1.0, None))
         axis.tick_params(axis="x", labelsize=8)
     axes[0][0].legend(fontsize=8)
-    _save(figure, study / "weights.png")
+    save_figure(figure, study / "weights.png")
     return table
 
 
@@ -193,7 +190,7 @@ def _draw_trajectory(study, cells, runs, scenario) -> pd.DataFrame:
             )
         )
     if not paths:
-        raise RuntimeError("trajectory: no method handed over a plan; runs.csv says why")
+        raise RuntimeError("trajectory: no method handed over a plan; cells/*.json say why")
     table = pd.concat(paths, ignore_index=True)
     figure = plt.figure(figsize=(11, 4.8))
     axis3 = figure.add_subplot(1, 2, 1, projection="3d")
@@ -217,7 +214,7 @@ def _draw_trajectory(study, cells, runs, scenario) -> pd.DataFrame:
     axis3.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="(a) 3-D trajectory")
     axis2.set(xlabel="x (m)", ylabel="y (m)", title="(b) 2-D trajectory", aspect="equal")
     axis2.legend(fontsize=7)
-    _save(figure, study / "trajectory.png")
+    save_figure(figure, study / "trajectory.png")
     return table
 
 
@@ -233,7 +230,7 @@ def _draw_data_size(study, cells, runs, scenario) -> pd.DataFrame:
     plot_lines(axis, table, "task_mbit", "cost", ("method", "scheme"), _method_label)
     axis.set(xlabel="task size L_k (Mbit)", ylabel="average cost U_c", yscale="log")
     axis.legend(fontsize=8)
-    _save(figure, study / "data-size.png")
+    save_figure(figure, study / "data-size.png")
     return table
 
 
@@ -263,7 +260,7 @@ def _draw_secrecy(study, cells, runs, scenario) -> pd.DataFrame:
     )
     axis.set(xlabel="secrecy threshold R_min (Mbps)", ylabel="average cost U_c")
     axis.legend(fontsize=8)
-    _save(figure, study / "secrecy.png")
+    save_figure(figure, study / "secrecy.png")
     return table
 
 

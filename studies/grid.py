@@ -80,6 +80,11 @@ class Cell:
     overrides: tuple[tuple[str, float], ...] = ()
 
     @property
+    def judged_scheme(self) -> str:
+        """The scheme `evaluate` judges the plan in: a scheme-less plan sends nothing, so any."""
+        return "noma" if self.scheme == "none" else self.scheme
+
+    @property
     def key(self) -> str:
         """A readable, file-name-safe identity: the same cell always has the same key."""
         parts = [self.method, self.scheme, self.layout, f"seed{self.seed}"]

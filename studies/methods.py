@@ -40,7 +40,14 @@ from studies.grid import Cell, CellResult
 # Where `ddpg-shipped` finds its policies: the repository's runs/ folder.
 SHIPPED_RUNS = Path(__file__).resolve().parent.parent / "runs"
 
-__all__ = ["METHODS", "MethodRun", "evaluation_row", "optional_methods_missing", "run_cell"]
+__all__ = [
+    "METHODS",
+    "MethodRun",
+    "evaluation_row",
+    "optional_methods_missing",
+    "run_cell",
+    "schemes_of",
+]
 
 
 @dataclass
@@ -51,6 +58,15 @@ class MethodRun:
     solve_time_s: float
     decision_time_us: float = math.nan
     files: dict[str, str] = field(default_factory=dict)  # e.g. a training log as CSV text
+
+
+# Methods whose plan sends nothing: one cell with scheme "none" instead of NOMA and TDMA.
+SCHEMELESS = frozenset({"local"})
+
+
+def schemes_of(method: str) -> tuple[str, ...]:
+    """The schemes a study runs `method` in."""
+    return ("none",) if method in SCHEMELESS else ("noma", "tdma")
 
 
 MethodFunction = Callable[[Scenario, str, int, dict], MethodRun]
@@ -274,8 +290,7 @@ def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
     except NoFeasiblePlanError as error:
         row.update(_no_plan_row(str(error), time.perf_counter() - start))
         return CellResult(row=row, files={})
-    judged_scheme = "noma" if cell.scheme == "none" else cell.scheme
-    evaluation = evaluate(scenario, run.plan, judged_scheme)
+    evaluation = evaluate(scenario, run.plan, cell.judged_scheme)
     row.update(evaluation_row(evaluation))
     row["solve_time_s"] = run.solve_time_s
     row["decision_time_us"] = run.decision_time_us

@@ -53,6 +53,8 @@ def method_settings(preset: str, methods) -> dict[str, dict]:
     if preset not in METHOD_SETTINGS:
         raise ValueError(f"preset = {preset!r} is not known; allowed: {', '.join(PRESET_NAMES)}")
     known = METHOD_SETTINGS[preset]
+    if not methods:
+        raise ValueError(f"methods: none given; allowed: {', '.join(known)}")
     unknown = [m for m in methods if m not in known]
     if unknown:
         raise ValueError(f"method(s) {', '.join(unknown)} not known; allowed: {', '.join(known)}")

@@ -15,11 +15,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from model.atomic import atomic_path
 from model.scenario import Scenario
-from studies.figures import plot_lines
+from studies.figures import plot_lines, save_figure
 from studies.grid import Cell, run_study
-from studies.methods import run_cell
+from studies.methods import run_cell, schemes_of
 from studies.presets import method_settings
 from studies.tables import write_csv
 
@@ -33,15 +32,19 @@ BUDGETS_J = {
 }
 
 
+def _scheme(method: str, scheme: str) -> str:
+    return scheme if scheme in schemes_of(method) else "none"
+
+
 def scale_cells(preset: str, methods, scheme: str = "noma") -> list[Cell]:
     """K on random layout 0, and the energy budget on the paper's layout."""
     cells = [
-        Cell(method, scheme, "random-0", 0, (("num_users", k),))
+        Cell(method, _scheme(method, scheme), "random-0", 0, (("num_users", k),))
         for method in methods
         for k in USERS[preset]
     ]
     cells += [
-        Cell(method, scheme, "paper", 0, (("uav_energy_budget_j", budget),))
+        Cell(method, _scheme(method, scheme), "paper", 0, (("uav_energy_budget_j", budget),))
         for method in methods
         for budget in BUDGETS_J[preset]
     ]
@@ -66,10 +69,7 @@ def _draw(study: Path, runs: pd.DataFrame) -> None:
         cost_axis.set(xlabel=label, ylabel="average cost U_c", yscale="log")
         time_axis.set(xlabel=label, ylabel="solve / training time (s)", yscale="log")
         cost_axis.legend(fontsize=8)
-    figure.tight_layout()
-    with atomic_path(study / "scale.png") as temporary:
-        figure.savefig(temporary, dpi=130, format="png")
-    plt.close(figure)
+    save_figure(figure, study / "scale.png")
 
 
 def run_scale(

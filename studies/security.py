@@ -10,7 +10,6 @@ below R^sec_min, and the worst position's fraction. A plan the model calls secur
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +20,8 @@ from model.plan import Plan
 from model.rates import eve_actual_sinr, rate_bps, secrecy_rate_bps
 from model.scenario import Scenario
 from model.scenario_file import load_scenario
-from model.transition import FEASIBILITY_RTOL, time_share
-from studies.grid import cell_file, finished_cells
+from model.transition import secrecy_shortfall_bps, time_share
+from studies.grid import cell_file, finished_cells, load_row
 from studies.tables import write_csv
 
 __all__ = ["eavesdropper_positions", "insecure_fraction", "run_security"]
@@ -74,7 +73,6 @@ def insecure_fraction(scenario: Scenario, plan: Plan, scheme: str, eve_xy_m):
         return 0, 0.0, 0.0
     noma = scheme == "noma"
     share = time_share(scheme, scenario.num_users)
-    threshold = scenario.min_secrecy_rate_bps * (1.0 - FEASIBILITY_RTOL)
     below_per_position = []
     for start in range(0, len(eve_xy_m), _CHUNK):
         chunk = np.asarray(eve_xy_m[start : start + _CHUNK])[:, None, :]
@@ -84,7 +82,8 @@ def insecure_fraction(scenario: Scenario, plan: Plan, scheme: str, eve_xy_m):
             share,
         )
         secrecy = secrecy_rate_bps(flows.rate_at_uav_bps, at_eve)
-        below_per_position.append(((secrecy < threshold) & sending).sum(axis=(1, 2)))
+        insecure = (secrecy_shortfall_bps(secrecy, scenario) > 0.0) & sending
+        below_per_position.append(insecure.sum(axis=(1, 2)))
     below = np.concatenate(below_per_position)
     return count, float(below.sum() / (count * below.size)), float(below.max() / count)
 
@@ -115,12 +114,11 @@ def run_security(
         if not plan_path.exists():
             continue
         scenario = cell.scenario(base)
-        scheme = "noma" if cell.scheme == "none" else cell.scheme
         positions = eavesdropper_positions(scenario, np.random.default_rng(seed), samples)
         count, fraction, worst = insecure_fraction(
-            scenario, Plan.from_csv(plan_path, scenario), scheme, positions
+            scenario, Plan.from_csv(plan_path, scenario), cell.judged_scheme, positions
         )
-        stored = json.loads((study / "cells" / f"{cell.key}.json").read_text())["row"]
+        stored = load_row(study, cell)
         rows.append(
             {
                 **cell.describe(),

@@ -294,6 +294,11 @@ def test_load_agent_from_a_policy_a_checkpoint_or_a_run(small, tmp_path):
         greedy_plan(agent, dataclasses.replace(small, num_users=1, users_xy_m=((1.0, 1.0),)))
     with pytest.raises(ValueError, match="scenario and scheme"):
         greedy_plan(DDPGAgent(17, 7, DDPGConfig()))
+    with pytest.raises(ValueError, match=r"log\.csv is not a uavmec DDPG checkpoint"):
+        load_agent(tmp_path / "log.csv")
+    torch.save({"format": 99}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match=r"other\.pt is not a uavmec DDPG checkpoint"):
+        load_agent(tmp_path / "other.pt")
 
 
 def test_learning_lowers_the_cost_on_a_reduced_problem(small, tmp_path):

@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 
 from model.channel import ground_to_air_gain
 from model.geometry import distance_to_disk_gradient, distance_to_disk_m, horizontal_distance_m
-from model.propulsion import propulsion_power_w
+from model.propulsion import blade_power_w, parasite_power_w, propulsion_power_w
 from model.rates import eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sinr
 from model.scenario import Scenario, random_users
 from model.transition import layout, slot_flows
@@ -225,11 +225,11 @@ def test_propulsion_bound_is_above_the_model_and_tight_at_the_expansion(speed0, 
     step0 = speed0 * s.slot_s * np.array([1.0, 0.0])
     step = speed * s.slot_s * np.array([np.cos(angle), np.sin(angle)])
     y = least_induced_slack(y0, step0, step, s)
-    surrogate = bound.blade_and_parasite_w(speed) + bound.induced_w * y
+    surrogate = blade_power_w(speed, s) + parasite_power_w(speed, s) + bound.induced_w * y
     assert surrogate >= float(propulsion_power_w(speed, s)) * (1.0 - 1e-9)
     y_at_expansion = least_induced_slack(y0, step0, step0, s)
     assert_allclose(
-        bound.blade_and_parasite_w(speed0) + bound.induced_w * y_at_expansion,
+        blade_power_w(speed0, s) + parasite_power_w(speed0, s) + bound.induced_w * y_at_expansion,
         propulsion_power_w(speed0, s),
         rtol=1e-9,
     )

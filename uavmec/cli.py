@@ -15,6 +15,8 @@ from model.plan import Plan, PlanError
 from model.scenario import Scenario, ScenarioError, with_random_users
 from model.scenario_file import load_scenario, save_scenario, scenario_to_toml
 from model.transition import SCHEMES
+from studies.grid import BACKENDS
+from studies.presets import PRESET_NAMES
 
 SCENARIO_OPTION = click.option(
     "--scenario",
@@ -224,7 +226,7 @@ def _cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
-def study_options(default_out: str, presets):
+def study_options(default_out: str):
     """The options every study verb shares."""
 
     def decorate(command):
@@ -232,7 +234,7 @@ def study_options(default_out: str, presets):
             SCENARIO_OPTION,
             click.option(
                 "--preset",
-                type=click.Choice(list(presets)),
+                type=click.Choice(PRESET_NAMES),
                 default="default",
                 show_default=True,
                 help="Size of the study.",
@@ -254,7 +256,7 @@ def study_options(default_out: str, presets):
             ),
             click.option(
                 "--backend",
-                type=click.Choice(["local", "ray"]),
+                type=click.Choice(BACKENDS),
                 default="local",
                 show_default=True,
                 help="Worker processes here, or a Ray cluster.",
@@ -280,7 +282,7 @@ def _run_study(function, **kwargs) -> None:
 
 
 @study.command("compare")
-@study_options("results/compare", ["quick", "default", "paper"])
+@study_options("results/compare")
 def study_compare(scenario_file, preset, out_dir, workers, backend, address) -> None:
     """Every method and scheme on the paper's and seeded random layouts: runs.csv, summary.csv."""
     from studies.compare import run_compare
@@ -305,12 +307,17 @@ METHODS_OPTION = click.option(
 
 
 def _methods(text: str | None):
-    return None if text is None else tuple(m.strip() for m in text.split(",") if m.strip())
+    if text is None:
+        return None
+    methods = tuple(m.strip() for m in text.split(",") if m.strip())
+    if not methods:
+        raise click.BadParameter(f"{text!r} names no method", param_hint="'--methods'")
+    return methods
 
 
 def _figure_command(name: str, summary: str):
     @study.command(name, help=summary)
-    @study_options(f"results/{name}", ["quick", "default", "paper"])
+    @study_options(f"results/{name}")
     @METHODS_OPTION
     def command(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
         from studies.figures import run_figure
@@ -341,7 +348,7 @@ for _name, _summary in (
 
 
 @study.command("scale")
-@study_options("results/scale", ["quick", "default", "paper"])
+@study_options("results/scale")
 @METHODS_OPTION
 def study_scale(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
     """Cost and runtime of SCA/BCD and DDPG against K and the UAV's energy budget."""

@@ -29,7 +29,7 @@ import numpy as np
 from model.evaluate import Evaluation, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
-from model.transition import Layout, layout
+from model.transition import Layout, layout, time_share
 from solvers.sca.settings import SCASettings
 
 __all__ = ["Context", "Iterate", "Units", "make_iterate", "merit_of", "worst_violation"]
@@ -81,11 +81,11 @@ class Context:
 
     @classmethod
     def build(cls, scenario: Scenario, scheme: str, settings: SCASettings) -> Context:
-        time_share = 1.0 if scheme == "noma" else 1.0 / scenario.num_users
+        share = time_share(scheme, scenario.num_users)
         smoothing = settings.delay_smoothing_bits
         if smoothing is None:
             smoothing = scenario.slot_s * scenario.min_secrecy_rate_bps
-        units = Units.of(scenario, time_share)
+        units = Units.of(scenario, share)
         return cls(scenario, scheme, settings, layout(scenario), units, smoothing)
 
     @property
@@ -95,7 +95,7 @@ class Context:
     @property
     def time_share(self) -> float:
         """s: the share of the slot a user transmits in (1 for NOMA, 1/K for TDMA)."""
-        return 1.0 if self.noma else 1.0 / self.scenario.num_users
+        return time_share(self.scheme, self.scenario.num_users)
 
     @property
     def energy_weight(self) -> float:
@@ -219,7 +219,7 @@ class Iterate:
     @cached_property
     def effective_power_w(self) -> np.ndarray:
         """(N, K) the powers the model applies: the plan's, zero where a user is idle. [W]"""
-        return np.where(self.transmitting, self.plan.tx_power_w, 0.0)
+        return self.flows.tx_power_w
 
     @property
     def delivered_bits(self) -> np.ndarray:

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import cvxpy as cp
 import numpy as np
 
+from model.computing import local_bits, local_energy_j
 from solvers.sca.window import (
     ProgressParams,
     ProgressVariables,
@@ -77,16 +78,14 @@ def cpu_values(context, iterate, window, params: CpuParams) -> dict:
     units = context.units
     live = slice(window.start, window.stop)
     active = pad_rows(iterate.active[live], window.size)
-    full_speed_bits = s.max_user_cpu_hz * s.slot_s / s.user_cycles_per_bit
+    full_speed_bits = local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
     values = {
         params.bits_per_cpu: np.where(active, full_speed_bits / units.bits, 0.0),
         params.offloaded_bits: delivered_or_idle(
             pad_rows(iterate.flows.offloaded_bits[live], window.size) / units.bits, active
         ),
         params.energy_cost_per_cpu: context.energy_weight_per_j
-        * s.slot_s
-        * s.user_capacitance
-        * units.cpu_hz**3,
+        * local_energy_j(units.cpu_hz, s.slot_s, s.user_capacitance),
     }
     values.update(progress_values(context, iterate, window, params.progress))
     return values

@@ -21,6 +21,7 @@ import cvxpy as cp
 import numpy as np
 
 from model.channel import ground_to_air_gain
+from model.computing import transmit_energy_j
 from model.geometry import horizontal_distance_m
 from solvers.sca.margins import ROOM
 from solvers.sca.surrogates import (
@@ -235,4 +236,5 @@ def power_values(context, iterate, window, params: PowerParams) -> dict:
 def transmit_cost_per_power(context) -> float:
     """The users' energy of one slot at P_max, in objective units (`Context.objective_unit`)."""
     s = context.scenario
-    return context.energy_weight_per_j * context.units.power_w * s.slot_s * context.time_share
+    energy_j = transmit_energy_j(context.units.power_w, s.slot_s, context.time_share)
+    return context.energy_weight_per_j * energy_j

@@ -23,8 +23,9 @@ from model.channel import ground_to_air_gain
 from model.computing import local_bits
 from model.evaluate import Evaluation, evaluate
 from model.plan import Plan
-from model.propulsion import propulsion_power_w
+from model.propulsion import cheapest_propulsion_power_w
 from model.rates import eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sinr
+from model.transition import time_share
 from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
 
 __all__ = ["StartingPlan", "check_secrecy_reachable", "starting_plan"]
@@ -48,7 +49,7 @@ def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
     """
     s = scenario
     noma = scheme == "noma"
-    share = 1.0 if noma else 1.0 / s.num_users
+    share = time_share(scheme, s.num_users)
     best_gain = ground_to_air_gain(0.0, s.min_altitude_m, s)
     all_on = np.full(s.num_users, s.max_tx_power_w)
     at_eve = rate_bps(
@@ -60,8 +61,7 @@ def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
         uav_sinr(best_gain, s.max_tx_power_w, s.noise_at_uav_w, noma=False), s.bandwidth_hz, share
     )
     best_secrecy = secrecy_rate_bps(alone, at_eve)
-    speeds = np.linspace(0.0, s.max_speed_mps, 201)
-    endurance_s = s.uav_energy_budget_j / float(np.min(propulsion_power_w(speeds, s)))
+    endurance_s = s.uav_energy_budget_j / cheapest_propulsion_power_w(s)
     local_s = (
         s.slot_s * s.task_bits / local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
     )

@@ -22,7 +22,7 @@ import cvxpy as cp
 import numpy as np
 
 from model.geometry import distance_to_disk_gradient, distance_to_disk_m
-from model.propulsion import propulsion_power_w
+from model.propulsion import induced_power_w
 from model.rates import sic_decoded_after
 from model.transition import slot_flows
 
@@ -303,11 +303,6 @@ class PropulsionBound(NamedTuple):
             induced_speed_mps=s.hover_induced_speed_mps,
         )
 
-    def blade_and_parasite_w(self, speed_mps):
-        """The convex terms P_0 (1 + 3 v^2 / U_tip^2) + (1/2) d_0 rho s A v^3. [W]"""
-        v = np.asarray(speed_mps, dtype=float)
-        return self.hover_blade_w + self.blade_per_speed2 * v**2 + self.parasite_per_speed3 * v**3
-
 
 def induced_slack_expansion(speed_mps, scenario):
     """The slack y0 of the induced power at the expansion speeds, from the model itself.
@@ -322,14 +317,12 @@ def induced_slack_expansion(speed_mps, scenario):
     u the displacement of the slot and u0 its expansion value: the right-hand side is the
     tangent (a lower bound) of the convex y^2 + |u|^2 / (delta_t v_0)^2, so every feasible y is
     at least y*(v) and the bound holds; it is tight at u0 with y = y0. The value y0 = y*(v0) is
-    taken from the model: (P(v) - blade(v) - parasite(v)) / P_i.
+    taken from the model's induced term: `model.propulsion.induced_power_w` / P_i.
 
     Returns
     -------
     numpy.ndarray
         y0, shape of `speed_mps`. [1]
     """
-    bound = PropulsionBound.of(scenario)
     speed = np.asarray(speed_mps, dtype=float)
-    induced = propulsion_power_w(speed, scenario) - bound.blade_and_parasite_w(speed)
-    return induced / bound.induced_w
+    return induced_power_w(speed, scenario) / scenario.induced_power_w

@@ -35,6 +35,7 @@ from typing import NamedTuple
 import cvxpy as cp
 import numpy as np
 
+from model.geometry import speed_mps
 from solvers.sca.margins import ROOM
 from solvers.sca.power import CUBE_SCALE, WindowRates, secrecy_floor, uav_cpu_cap
 from solvers.sca.surrogates import (
@@ -240,7 +241,9 @@ def trajectory_values(
     segment_live = start - 1 + np.arange(w + 1) < plan_slots
     step_length = np.linalg.norm(steps, axis=1)
     speed_cap = np.where(segment_live, 1.0 - margin, LOOSE_STEP)
-    induced0 = induced_slack_expansion(step_length * length / s.slot_s, s)
+    induced0 = induced_slack_expansion(
+        speed_mps(all_positions[:-1], all_positions[1:], s.slot_s), s
+    )
     tangent_scale = (length / (s.slot_s * s.hover_induced_speed_mps)) ** 2
     bound = PropulsionBound.of(s)
     energy_unit = units.compute_energy_j * CUBE_SCALE**3
