@@ -43,6 +43,7 @@ __all__ = [
     "evaluate",
     "rollout",
     "summarize",
+    "violation_amount",
 ]
 
 # Every constraint `evaluate` reports, with the unit of its worst violation.
@@ -223,12 +224,18 @@ class Evaluation:
         return pd.DataFrame(columns)
 
 
+def violation_amount(kind: str, violations, uav_energy_overrun_j):
+    """How far a slot (or each of many) breaks constraint `kind` of `VIOLATION_KINDS`: the
+    energy overrun of eq. (ESN) for "uav_energy", else the transition's own term; per user
+    where the constraint is per user, 0 where it holds."""
+    return uav_energy_overrun_j if kind == "uav_energy" else getattr(violations, kind)
+
+
 def _violation_amounts(trace: Rollout) -> dict[str, np.ndarray]:
     """Per slot, the largest violation of each kind (over users where it is per user)."""
-    v = trace.flows.violations
     per_slot = {}
     for kind in VIOLATION_KINDS:
-        amount = trace.uav_energy_overrun_j if kind == "uav_energy" else getattr(v, kind)
+        amount = violation_amount(kind, trace.flows.violations, trace.uav_energy_overrun_j)
         per_slot[kind] = amount.max(axis=-1) if amount.ndim == 2 else amount
     return per_slot
 

@@ -31,7 +31,7 @@ from model.cost import average_cost
 from model.plan import Plan
 from model.scenario import Scenario
 from studies.grid import Cell, cell_file, run_study
-from studies.methods import run_cell, schemes_of
+from studies.methods import require_methods, run_cell, schemes_of
 from studies.presets import method_settings
 from studies.tables import write_csv
 
@@ -303,6 +303,7 @@ def run_figure(
     figure = FIGURES[name]
     methods = tuple(figure.methods if methods is None else methods)
     scenario = Scenario() if scenario is None else scenario
+    require_methods(methods)
     config = {
         "study": name,
         "preset": preset,

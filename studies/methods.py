@@ -45,6 +45,7 @@ __all__ = [
     "MethodRun",
     "evaluation_row",
     "optional_methods_missing",
+    "require_methods",
     "run_cell",
     "schemes_of",
 ]
@@ -233,6 +234,13 @@ METHODS: dict[str, MethodFunction] = {
 
 # Peers that need an optional extra; a study skips them, with a line saying so, when it is absent.
 OPTIONAL_DEPENDENCIES = {"td3": "stable_baselines3", "sac": "stable_baselines3"}
+
+
+def require_methods(methods) -> None:
+    """ValueError naming every method asked for whose optional dependency is missing."""
+    missing = optional_methods_missing(methods)
+    if missing:
+        raise ValueError("; ".join(f"method {m} cannot run: {why}" for m, why in missing.items()))
 
 
 def optional_methods_missing(methods) -> dict[str, str]:

@@ -18,7 +18,7 @@ import pandas as pd
 from model.scenario import Scenario
 from studies.figures import plot_lines, save_figure
 from studies.grid import Cell, run_study
-from studies.methods import run_cell, schemes_of
+from studies.methods import require_methods, run_cell, schemes_of
 from studies.presets import method_settings
 from studies.tables import write_csv
 
@@ -86,6 +86,7 @@ def run_scale(
 ) -> pd.DataFrame:
     """Run (or resume) the scale study; writes ``scale.csv`` and ``scale.png``."""
     scenario = Scenario() if scenario is None else scenario
+    require_methods(methods)
     config = {"study": "scale", "preset": preset, "methods": method_settings(preset, methods)}
     study, rows = run_study(
         out_dir,

@@ -18,7 +18,7 @@ from drl.env import (
     observation_size,
     peak_secrecy_rate_bps,
 )
-from model.evaluate import VIOLATION_KINDS, evaluate
+from model.evaluate import VIOLATION_KINDS, evaluate, violation_amount
 from model.geometry import distance_to_disk_m, spherical_step_m
 
 
@@ -188,6 +188,23 @@ def test_reward_is_offload_reward_minus_penalties_minus_cost(scenario):
     assert info["cost"] == flows.cost[-1]
     # r_off = kappa_f delta_t sum_k R^sec_k of the credited (secure) transmissions
     assert info["reward_offload"] == pytest.approx(2.5e-7 * flows.offloaded_bits[-1].sum())
+
+
+def test_info_flags_every_kind_of_violation_as_evaluate_counts_it(scenario):
+    env = UavMecEnv(scenario, scheme="tdma")
+    env.reset(seed=5)
+    rng = np.random.default_rng(5)
+    infos = []
+    for _ in range(60):
+        *_, terminated, truncated, info = env.step(rng.uniform(size=13).astype(np.float32))
+        infos.append(info)
+        if terminated or truncated:
+            break
+    trace = env.episode_evaluation().trace
+    for kind in VIOLATION_KINDS:
+        amount = violation_amount(kind, trace.flows.violations, trace.uav_energy_overrun_j)
+        per_slot = amount.reshape(len(infos), -1).max(axis=1) > 0.0
+        assert [info[f"violates_{kind}"] for info in infos] == per_slot.tolist(), kind
 
 
 def test_collision_costs_kappa_ac(scenario):

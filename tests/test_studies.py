@@ -109,3 +109,20 @@ def test_a_method_without_a_plan_is_a_row_not_a_crash(scenario):
     assert summary["no_plan_runs"] == 1 and summary["feasible_runs"] == 1
     assert summary["cost_mean"] == 3.0 and summary["violation_slots_mean"] == 0.0
     assert "1 of 2 run(s) found no plan" in format_table(summarize_runs(runs))
+
+
+def test_a_method_whose_dependency_is_missing_is_refused_up_front(tmp_path, monkeypatch):
+    from studies import methods
+    from studies.figures import run_figure
+
+    monkeypatch.setitem(methods.OPTIONAL_DEPENDENCIES, "td3", "no_such_module_here")
+    with pytest.raises(ValueError, match="method td3 cannot run: no_such_module_here"):
+        run_figure("weights", tmp_path / "w", preset="quick", methods=["td3"], progress=False)
+    assert not (tmp_path / "w").exists()
+
+
+def test_an_empty_method_list_is_refused():
+    from studies.presets import method_settings
+
+    with pytest.raises(ValueError, match="methods: none given; allowed: local"):
+        method_settings("quick", [])

@@ -252,40 +252,29 @@ class _Run:
     def convex_step(self, iteration: int, block: str, window: Window) -> None:
         """A power or CPU step: conservative, tight at the iterate; backtrack on a model veto."""
         context, iterate = self.context, self.iterate
+        # Per block: its parameter values, its variable (a share of the bound), the users it may
+        # give a nonzero value, the bound, the values the model applies now, the plan's field.
         if block == "power":
-            built, report = self.solve_window(
-                iteration,
-                block,
-                window,
-                lambda params: power_values(context, iterate, window, params),
-            )
-            if built is None:
-                return
-            scheduled = iterate.transmitting[window.start : window.stop]
-            solved = np.clip(built.variables.power.value[: window.live], 0.0, 1.0)
-            target = np.where(scheduled, solved * context.units.power_w, 0.0)
-            current = iterate.effective_power_w[window.start : window.stop]
-            field = "tx_power_w"
+            values_of, variable, allowed = power_values, "power", iterate.transmitting
+            bound, applied, field = context.units.power_w, iterate.effective_power_w, "tx_power_w"
         else:
-            built, report = self.solve_window(
-                iteration,
-                block,
-                window,
-                lambda params: cpu_values(context, iterate, window, params),
-            )
-            if built is None:
-                return
-            active = iterate.active[window.start : window.stop]
-            solved = np.clip(built.variables.cpu.value[: window.live], 0.0, 1.0)
-            target = np.where(active, solved * context.units.cpu_hz, 0.0)
-            current = iterate.plan.cpu_hz[window.start : window.stop]
-            field = "cpu_hz"
+            values_of, variable, allowed = cpu_values, "cpu", iterate.active
+            bound, applied, field = context.units.cpu_hz, iterate.plan.cpu_hz, "cpu_hz"
+        built, report = self.solve_window(
+            iteration, block, window, lambda params: values_of(context, iterate, window, params)
+        )
+        if built is None:
+            return
+        rows = slice(window.start, window.stop)
+        solved = np.clip(getattr(built.variables, variable).value[: window.live], 0.0, 1.0)
+        target = np.where(allowed[rows], solved * bound, 0.0)
+        current = applied[rows]
         status = "rejected: no fall of the merit"
         candidate = None
         for halving in range(self.settings.backtracking_steps + 1):
             share = 0.5**halving
             values = getattr(iterate.plan, field).copy()
-            values[window.start : window.stop] = current + share * (target - current)
+            values[rows] = current + share * (target - current)
             candidate = make_iterate(context, iterate.plan.with_changes(**{field: values}))
             if not candidate.feasible:
                 status = "rejected: the model finds it infeasible"
