@@ -58,11 +58,16 @@ def propulsion_power_w(speed_mps, scenario):
     )
 
 
-def cheapest_propulsion_power_w(scenario, samples: int = 201) -> float:
-    """The least P_v(v) over `samples` evenly spaced speeds in [0, V_max]: what the UAV spends
-    per second at best, so the budget over it bounds how long any mission lasts. [W]"""
+def economical_speed_mps(scenario, samples: int = 201) -> float:
+    """The speed of least P_v(v) among `samples` evenly spaced speeds in [0, V_max]. [m/s]"""
     speeds = np.linspace(0.0, scenario.max_speed_mps, samples)
-    return float(np.min(propulsion_power_w(speeds, scenario)))
+    return float(speeds[np.argmin(propulsion_power_w(speeds, scenario))])
+
+
+def cheapest_propulsion_power_w(scenario, samples: int = 201) -> float:
+    """P_v at `economical_speed_mps`: what the UAV spends per second at best, so the budget
+    over it bounds how long any mission lasts. [W]"""
+    return float(propulsion_power_w(economical_speed_mps(scenario, samples), scenario))
 
 
 def flight_energy_j(propulsion_power_w_, slot_s):

@@ -15,10 +15,20 @@ import numpy as np
 from model.computing import local_bits
 from model.geometry import distance_to_disk_m, horizontal_distance_m
 from model.plan import Plan
-from model.propulsion import cheapest_propulsion_power_w, propulsion_power_w
+from model.propulsion import (
+    cheapest_propulsion_power_w,
+    economical_speed_mps,
+    propulsion_power_w,
+)
 from model.transition import check_scheme, initial_state, layout, slot_flows, slot_transition
 
-__all__ = ["NoFeasiblePlanError", "fly_and_serve_plan", "local_plan", "shared_hover_plan"]
+__all__ = [
+    "NoFeasiblePlanError",
+    "fly_and_serve_plan",
+    "local_plan",
+    "loiter_offset_m",
+    "shared_hover_plan",
+]
 
 
 class NoFeasiblePlanError(RuntimeError):
@@ -45,7 +55,9 @@ def local_plan(scenario) -> Plan:
     )
 
 
-def fly_and_serve_plan(scenario, scheme: str = "noma", max_slots: int | None = None) -> Plan:
+def fly_and_serve_plan(
+    scenario, scheme: str = "noma", max_slots: int | None = None, *, loiter: bool = False
+) -> Plan:
     """A feasible plan by a greedy heuristic: visit the users, let the secure ones transmit.
 
     The UAV cruises at the altitude in [Z_min, Z_max] farthest from the eavesdropper's, visits the
@@ -62,6 +74,9 @@ def fly_and_serve_plan(scenario, scheme: str = "noma", max_slots: int | None = N
         The scheme the plan is made for (it decides who can transmit securely together).
     max_slots : int, optional
         Give up after this many slots; by default the slots the energy budget lasts in hover.
+    loiter : bool
+        At a waypoint, fly back and forth at the economical speed instead of hovering (see
+        `loiter_offset_m`); off by default.
 
     Raises
     ------
@@ -90,11 +105,9 @@ def fly_and_serve_plan(scenario, scheme: str = "noma", max_slots: int | None = N
     max_step_m = s.max_speed_mps * s.slot_s
     cpu = np.full(s.num_users, s.max_user_cpu_hz)
     for k, target in zip(_visit_order(s), waypoints, strict=True):
+        loiter_m = loiter_offset_m(s, target) if loiter else None
         while state.remaining_bits[k] > 0.0 and len(powers) < max_slots:
-            here = state.position_m
-            offset = target - here
-            distance = float(np.sqrt(offset @ offset))
-            there = target if distance <= max_step_m else here + offset * (max_step_m / distance)
+            there = _step_towards(state.position_m, target, max_step_m, loiter_m)
             power = _secure_transmitters(s, layout_, state, there, cpu, scheme)
             state = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme).state
             positions.append(state.position_m)
@@ -103,6 +116,43 @@ def fly_and_serve_plan(scenario, scheme: str = "noma", max_slots: int | None = N
         if not (state.remaining_bits > 0.0).any() or len(powers) >= max_slots:
             break
     return Plan(np.array(positions), np.array(powers), np.array(cpus))
+
+
+def _step_towards(here_m, target_m, max_step_m: float, loiter_m=None) -> np.ndarray:
+    """The next position on the way to `target_m` at full speed; once there, `target_m` again
+    (hover) or, with a loiter offset, `target_m + loiter_m`, from where the next step returns."""
+    offset = target_m - here_m
+    distance = float(np.sqrt(offset @ offset))
+    if distance == 0.0 and loiter_m is not None:
+        return target_m + loiter_m
+    if distance <= max_step_m:
+        return target_m
+    return here_m + offset * (max_step_m / distance)
+
+
+def loiter_offset_m(scenario, point_m) -> np.ndarray | None:
+    """The back-and-forth step that replaces hovering at `point_m`, or None if none fits.
+
+    Rotary-wing propulsion is cheapest near `economical_speed_mps` (126 W against 168.5 W in
+    hover with Table I's constants), and the model charges a slot by its straight-line speed,
+    so flying one slot out at that speed and one slot back costs a quarter less than hovering
+    while the UAV stays within a few metres of the point. The step is horizontal, away from the
+    eavesdropper's centre, else the other way or vertical: the first that stays in the area and
+    the altitude range and keeps d_min from the disk.
+    """
+    s = scenario
+    step = economical_speed_mps(s) * s.slot_s
+    away = np.asarray(point_m[:2], dtype=float) - s.eve_centre
+    norm = float(np.linalg.norm(away))
+    horizontal = np.array([*(away / norm), 0.0]) if norm > 0.0 else np.array([1.0, 0.0, 0.0])
+    for direction in (horizontal, -horizontal, np.array([0.0, 0.0, 1.0]), np.array([0, 0, -1.0])):
+        moved = point_m + step * direction
+        inside = (0.0 <= moved[0] <= s.area_m[0]) and (0.0 <= moved[1] <= s.area_m[1])
+        altitude_ok = s.min_altitude_m <= moved[2] <= s.max_altitude_m
+        gap = float(distance_to_disk_m(moved, s.eve_centre, s.eve_radius_m, s.eve_altitude_m))
+        if inside and altitude_ok and gap >= s.min_eve_distance_m:
+            return step * direction
+    return None
 
 
 def _visit_order(scenario) -> list[int]:
@@ -142,7 +192,9 @@ def _secure_transmitters(scenario, layout_, state, next_position, cpu, scheme) -
 GRID_SPACING_M = 25.0
 
 
-def shared_hover_plan(scenario, scheme: str = "noma", max_slots: int | None = None) -> Plan:
+def shared_hover_plan(
+    scenario, scheme: str = "noma", max_slots: int | None = None, *, loiter: bool = False
+) -> Plan:
     """Hover where the users still holding data finish soonest together; move on as they finish.
 
     Each time the set of users with data changes, the UAV picks, among grid points at Z_min and
@@ -159,6 +211,9 @@ def shared_hover_plan(scenario, scheme: str = "noma", max_slots: int | None = No
     max_slots : int, optional
         Give up after this many slots; by default the slots the energy budget lasts at the most
         economical speed.
+    loiter : bool
+        At a hover point, fly back and forth at the economical speed instead of hovering (see
+        `loiter_offset_m`); off by default.
 
     Raises
     ------
@@ -192,11 +247,8 @@ def shared_hover_plan(scenario, scheme: str = "noma", max_slots: int | None = No
                 holding, state.remaining_bits / (bits_alone + bits_locally), 0.0
             ).max(axis=1)
             target = points[int(np.argmin(fly_slots + finish_slots))]
-        offset = target - state.position_m
-        distance = float(np.linalg.norm(offset))
-        there = (
-            target if distance <= max_step else state.position_m + offset * (max_step / distance)
-        )
+            loiter_m = loiter_offset_m(s, target) if loiter else None
+        there = _step_towards(state.position_m, target, max_step, loiter_m)
         power = _secure_transmitters(s, layout_, state, there, cpu, scheme)
         state = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme).state
         positions.append(state.position_m)

@@ -2,9 +2,12 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from model.evaluate import evaluate
+from model.geometry import speed_mps
+from model.propulsion import economical_speed_mps
 from model.scenario import Scenario, with_random_users
 from model.transition import layout
 from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
@@ -70,3 +73,27 @@ def test_no_feasible_start_names_users_and_constraints():
         match=r"no feasible starting plan: .* leaves user \d with .* bit unfinished",
     ):
         starting_plan(Context.build(scenario, "noma", SCASettings()))
+
+
+def test_where_hovering_overspends_the_budget_the_start_loiters():
+    """Ten random users: both heuristics finish every task hovering but overspend the UAV's
+    budget; loitering at the economical speed instead of hovering fits it."""
+    scenario = with_random_users(Scenario(), 0, 10)
+    for make in (shared_hover_plan, fly_and_serve_plan):
+        hovering = evaluate(scenario, make(scenario, "noma"), "noma")
+        assert hovering.unfinished_bits == 0.0 and hovering.violations["uav_energy"].slots > 0
+    start = starting_plan(Context.build(scenario, "noma", SCASettings()))
+    assert start.method.endswith(", loitering") and start.evaluation.feasible
+
+
+def test_loitering_flies_back_and_forth_at_the_economical_speed():
+    scenario = with_random_users(Scenario(), 0, 10)
+    plan = shared_hover_plan(scenario, "noma", loiter=True)
+    speeds = speed_mps(plan.positions_m[:-1], plan.positions_m[1:], scenario.slot_s)
+    economical = economical_speed_mps(scenario)
+    assert np.isclose(speeds, economical).sum() > len(speeds) // 2  # most slots loiter
+    assert not np.any(speeds < 1e-9)  # it never hovers
+    hovering = evaluate(scenario, shared_hover_plan(scenario, "noma"), "noma")
+    loitering = evaluate(scenario, plan, "noma")
+    assert loitering.uav_flight_energy_j < 0.85 * hovering.uav_flight_energy_j
+    assert loitering.violations["collision"].slots == 0

@@ -9,6 +9,11 @@ The optimiser starts from the better (lower true cost) feasible plan of two heur
   with TDMA on random layouts, as one user's 1/K share makes every hover long; a shared hover
   point serves all K shares at once.
 
+If neither is feasible, both again with ``loiter=True`` (back and forth at the economical speed
+instead of hovering, a quarter less propulsion power) and as many slots as the budget lasts at
+that speed: this rescues scenarios where hovering alone overspends the UAV's energy (many users,
+a small budget).
+
 Before either, `check_secrecy_reachable` rules out a user whose secrecy rate cannot reach
 R_min^sec anywhere (and whose task local computing cannot finish while the UAV flies).
 """
@@ -32,7 +37,7 @@ __all__ = ["StartingPlan", "check_secrecy_reachable", "starting_plan"]
 
 
 class StartingPlan(NamedTuple):
-    method: str  # "fly-and-serve" or "shared-hover"
+    method: str  # "fly-and-serve" or "shared-hover", with ", loitering" if it loiters
     plan: Plan
     evaluation: Evaluation
 
@@ -83,22 +88,28 @@ def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
 
 
 def starting_plan(context) -> StartingPlan:
-    """The better feasible plan of the two heuristics; NoFeasiblePlanError if neither is."""
+    """The better feasible plan of the two heuristics, hovering or, if neither is feasible so,
+    loitering; NoFeasiblePlanError if none is."""
     s, scheme = context.scenario, context.scheme
     check_secrecy_reachable(s, context.layout, scheme)
     candidates = []
-    for method, make in (
-        ("shared-hover", shared_hover_plan),
-        ("fly-and-serve", fly_and_serve_plan),
-    ):
-        try:
-            plan = make(s, scheme)
-        except NoFeasiblePlanError:
-            continue
-        candidates.append(StartingPlan(method, plan, evaluate(s, plan, scheme)))
-    feasible = [c for c in candidates if c.evaluation.feasible]
-    if feasible:
-        return min(feasible, key=lambda c: c.evaluation.cost)
+    # Loitering saves a quarter of the propulsion energy but moves the UAV: only where hovering
+    # breaks the budget, so starts that are feasible hovering stay as they are.
+    longest = int(s.uav_energy_budget_j / (cheapest_propulsion_power_w(s) * s.slot_s))
+    for loiter in (False, True):
+        for method, make in (
+            ("shared-hover", shared_hover_plan),
+            ("fly-and-serve", fly_and_serve_plan),
+        ):
+            try:
+                plan = make(s, scheme, longest if loiter else None, loiter=loiter)
+            except NoFeasiblePlanError:
+                continue
+            name = f"{method}, loitering" if loiter else method
+            candidates.append(StartingPlan(name, plan, evaluate(s, plan, scheme)))
+        feasible = [c for c in candidates if c.evaluation.feasible]
+        if feasible:
+            return min(feasible, key=lambda c: c.evaluation.cost)
     if not candidates:
         raise NoFeasiblePlanError(
             f"no starting plan: every hover point is closer than d_min = {s.min_eve_distance_m} m "
