@@ -129,6 +129,11 @@ def run_security(
                 "worst_position_insecure_fraction": worst,
             }
         )
+    if not rows:
+        raise ValueError(
+            f"{study} holds no finished cell with a plan (cells/*.plan.csv): nothing to check; "
+            "point --study at a study directory such as results/compare"
+        )
     table = pd.DataFrame(rows)
     target = Path(study if out_dir is None else out_dir) / "security.csv"
     write_csv(table, target)

@@ -126,3 +126,12 @@ def test_an_empty_method_list_is_refused():
 
     with pytest.raises(ValueError, match="methods: none given; allowed: local"):
         method_settings("quick", [])
+
+
+def test_security_of_a_directory_without_plans_is_refused(tmp_path, scenario):
+    from studies.security import run_security
+
+    prepare_study_dir(tmp_path, scenario, {})  # a study dir whose cells have not run
+    with pytest.raises(ValueError, match="holds no finished cell with a plan"):
+        run_security(tmp_path, echo=lambda *_: None)
+    assert not (tmp_path / "security.csv").exists()
