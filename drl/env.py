@@ -18,6 +18,7 @@ import numpy as np
 from gymnasium import spaces
 
 from model.channel import ground_to_air_gain
+from model.constraints import CONSTRAINTS, SlotViolations
 from model.evaluate import Evaluation, Rollout, summarize
 from model.geometry import spherical_step_m
 from model.plan import Plan
@@ -26,7 +27,6 @@ from model.scenario import Scenario, random_users
 from model.transition import (
     SlotFlows,
     SlotState,
-    SlotViolations,
     check_scheme,
     initial_state,
     layout,
@@ -139,7 +139,7 @@ class UavMecEnv(gym.Env):
     ## Info
 
     `slot` (n), `reward_offload`, `penalty_collision`, `penalty_uav_cpu`, `penalty_unfinished`,
-    `cost` (U_c(n)), `violates_<kind>` for each kind of `model.evaluate.VIOLATION_KINDS` (the
+    `cost` (U_c(n)), `violates_<kind>` for each constraint of `model.constraints.CONSTRAINTS` (the
     slot's constraint checks, as `evaluate` counts them), `clipped_altitude` and `clipped_area`.
 
     Parameters
@@ -264,11 +264,10 @@ class UavMecEnv(gym.Env):
         terminated = all_done or energy_spent
         truncated = not terminated and self._slot >= self.max_slots
 
+        flags = _violation_flags(violations, outcome.uav_energy_overrun_j)
         reward_offload = s.offload_reward_per_bit * float(np.add.reduce(flows.offloaded_bits))
-        collision = bool(violations.collision > 0.0)
-        uav_cpu = bool(violations.uav_cpu > 0.0)
-        penalty_collision = s.collision_penalty * collision
-        penalty_uav_cpu = s.uav_cpu_penalty * uav_cpu
+        penalty_collision = s.collision_penalty * flags["violates_collision"]
+        penalty_uav_cpu = s.uav_cpu_penalty * flags["violates_uav_cpu"]
         penalty_unfinished = (
             s.unfinished_penalty_per_bit * float(np.add.reduce(outcome.state.remaining_bits))
             if energy_spent
@@ -284,14 +283,7 @@ class UavMecEnv(gym.Env):
             "penalty_uav_cpu": penalty_uav_cpu,
             "penalty_unfinished": penalty_unfinished,
             "cost": cost,
-            "violates_speed": bool(violations.speed > 0.0),
-            "violates_altitude": bool(violations.altitude > 0.0),
-            "violates_collision": collision,
-            "violates_secrecy": bool(violations.secrecy.any()),
-            "violates_uav_cpu": uav_cpu,
-            "violates_uav_energy": bool(outcome.uav_energy_overrun_j > 0.0),
-            "violates_power": bool(violations.power.any()),
-            "violates_frequency": bool(violations.frequency.any()),
+            **flags,
             "clipped_altitude": clipped_altitude,
             "clipped_area": clipped_area,
         }
@@ -364,6 +356,29 @@ class _EpisodeRecord:
         self.remaining_bits.append(outcome.state.remaining_bits)
         self.uav_energy_left_j.append(outcome.state.uav_energy_left_j)
         self.uav_energy_overrun_j.append(outcome.uav_energy_overrun_j)
+
+
+# Per constraint of the registry, in its order: the info key, where the slot's amount is in
+# `SlotViolations` (None: the state's energy overrun) and whether it is per user. Resolved once so
+# that a step pays for a tuple index per kind, not for a lookup by name.
+_FLAG_PLAN = tuple(
+    (
+        f"violates_{c.name}",
+        SlotViolations._fields.index(c.name) if c.source == "slot" else None,
+        c.per == "user",
+    )
+    for c in CONSTRAINTS
+)
+
+
+def _violation_flags(violations: SlotViolations, uav_energy_overrun_j) -> dict[str, bool]:
+    """``violates_<kind>`` for every constraint of `model.constraints.CONSTRAINTS`: whether the
+    slot breaks it (for any user, where it is per user), as `evaluate` counts it."""
+    flags = {}
+    for key, index, per_user in _FLAG_PLAN:
+        amount = uav_energy_overrun_j if index is None else violations[index]
+        flags[key] = bool(amount.any()) if per_user else bool(amount > 0.0)
+    return flags
 
 
 def _stack_flows(flows: list[SlotFlows]) -> SlotFlows:

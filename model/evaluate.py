@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from model.computing import remaining_bits, uav_energy_left_j
+from model.constraints import CONSTRAINTS, constraint, violation_kinds
 from model.cost import average_cost
 from model.plan import Plan
 from model.transition import (
@@ -46,17 +47,8 @@ __all__ = [
     "violation_amount",
 ]
 
-# Every constraint `evaluate` reports, with the unit of its worst violation.
-VIOLATION_KINDS = {
-    "speed": "m/s",
-    "altitude": "m",
-    "collision": "m",
-    "secrecy": "bit/s",
-    "uav_cpu": "Hz",
-    "uav_energy": "J",
-    "power": "W",
-    "frequency": "Hz",
-}
+# Every constraint `evaluate` reports, with the unit of its worst violation: the registry's.
+VIOLATION_KINDS = violation_kinds()
 
 
 class Rollout(NamedTuple):
@@ -226,17 +218,19 @@ class Evaluation:
 
 def violation_amount(kind: str, violations, uav_energy_overrun_j):
     """How far a slot (or each of many) breaks constraint `kind` of `VIOLATION_KINDS`: the
-    energy overrun of eq. (ESN) for "uav_energy", else the transition's own term; per user
-    where the constraint is per user, 0 where it holds."""
-    return uav_energy_overrun_j if kind == "uav_energy" else getattr(violations, kind)
+    state's energy overrun for the constraint whose source is the state (eq. (ESN)), else the
+    transition's own term; per user where the constraint is per user, 0 where it holds."""
+    if constraint(kind).source == "state":
+        return uav_energy_overrun_j
+    return getattr(violations, kind)
 
 
 def _violation_amounts(trace: Rollout) -> dict[str, np.ndarray]:
     """Per slot, the largest violation of each kind (over users where it is per user)."""
     per_slot = {}
-    for kind in VIOLATION_KINDS:
-        amount = violation_amount(kind, trace.flows.violations, trace.uav_energy_overrun_j)
-        per_slot[kind] = amount.max(axis=-1) if amount.ndim == 2 else amount
+    for c in CONSTRAINTS:
+        amount = violation_amount(c.name, trace.flows.violations, trace.uav_energy_overrun_j)
+        per_slot[c.name] = amount.max(axis=-1) if c.per == "user" else amount
     return per_slot
 
 

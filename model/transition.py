@@ -44,6 +44,7 @@ from model.computing import (
     uav_cpu_hz,
     uav_energy_left_j,
 )
+from model.constraints import SlotViolations
 from model.cost import average_cost
 from model.geometry import distance_to_disk_m, horizontal_distance_m, speed_mps
 from model.propulsion import flight_energy_j, propulsion_power_w
@@ -121,23 +122,6 @@ def initial_state(scenario, batch_shape=()) -> SlotState:
     )
 
 
-class SlotViolations(NamedTuple):
-    """How far each constraint of P1 is broken in a slot; zero where it holds.
-
-    Checked positions are the slot's end q_S(n+1) (q_S(0) is checked with the scenario), and the
-    trajectory terms are zero once the UAV has left. The UAV's energy budget is a property of the
-    state and is in `SlotOutcome.uav_energy_overrun_j`.
-    """
-
-    speed: np.ndarray  # (...,) v(n) above V_S^max, eq. (eq:1a) [m/s]
-    altitude: np.ndarray  # (...,) z_S(n+1) outside [Z_min, Z_max], eq. (eq:1d) [m]
-    collision: np.ndarray  # (...,) d_min minus the distance to the disk, eq. (eq:1b) [m]
-    secrecy: np.ndarray  # (..., K) R^sec_min minus R^sec_k of a transmission, eq. (ratesec) [bit/s]
-    uav_cpu: np.ndarray  # (...,) sum_k f_Sk above F_S^max, eq. (Lkoff) [Hz]
-    power: np.ndarray  # (..., K) p_k outside [0, P_k^max] for an active user, eq. (eq:1e) [W]
-    frequency: np.ndarray  # (..., K) f_k outside [0, F_k^max] for an active user, eq. (eq:1f) [Hz]
-
-
 class SlotFlows(NamedTuple):
     """What happens in one slot, given which users start it with data."""
 
@@ -154,7 +138,7 @@ class SlotFlows(NamedTuple):
     flight_energy_j: np.ndarray  # (...,) E_S^fly(n), zero once the UAV has left
     uav_computing_energy_j: np.ndarray  # (...,) sum_k E^com_{S,k}(n)
     cost: np.ndarray  # (...,) U_c(n), the slot's share of eq. (AverCost)
-    violations: SlotViolations
+    violations: SlotViolations  # one field per constraint of `model.constraints.CONSTRAINTS`
 
 
 class SlotOutcome(NamedTuple):
@@ -282,13 +266,22 @@ def slot_flows(
         ),
         # Rule 5: an active user's slot is delta_t of delay.
         cost=average_cost(_sum_users(user_energy), s.slot_s * _sum_users(active), s),
+        # One keyword per constraint of `model.constraints.CONSTRAINTS` whose amount is the
+        # slot's own; the UAV's energy budget (ESN) is the state's, in `advance`.
         violations=SlotViolations(
+            # eq. (eq:1a): v(n) above V_S^max [m/s]
             speed=_above(speed, s.max_speed_mps) * serving,
+            # eq. (eq:1d): z_S(n+1) outside [Z_min, Z_max] [m]
             altitude=_outside(next_position[..., 2], s.min_altitude_m, s.max_altitude_m) * serving,
+            # eq. (eq:1b): d_min minus the distance to E's disk [m]
             collision=_above(-disk_gap, -s.min_eve_distance_m) * serving,
+            # eq. (ratesec): R^sec_min minus R^sec_k of a transmission, per user [bit/s]
             secrecy=secrecy_shortfall,
+            # eq. (Lkoff): sum_k f_Sk above F_S^max [Hz]
             uav_cpu=_above(_sum_users(server_cpu), s.max_uav_cpu_hz),
+            # eq. (eq:1e): p_k outside [0, P_k^max] for an active user [W]
             power=_outside(planned_power, 0.0, s.max_tx_power_w) * active,
+            # eq. (eq:1f): f_k outside [0, F_k^max] for an active user [Hz]
             frequency=_outside(planned_cpu, 0.0, s.max_user_cpu_hz) * active,
         ),
     )

@@ -9,7 +9,8 @@ import pytest
 from model.evaluate import evaluate
 from model.scenario import Scenario, with_random_users
 from solvers.baselines import local_plan
-from solvers.sca import SCASettings, SolverAttempt, optimize
+from solvers.sca import IterationRecord, SCASettings, SolverAttempt, optimize
+from solvers.sca.driver import BLOCKS, BlockSpec, Share
 
 # Few rounds: the assertions hold from the first accepted step on, and CI time is short.
 PAPER_SETTINGS = SCASettings(max_iter=3)
@@ -92,6 +93,8 @@ def test_when_every_solve_fails_the_start_is_kept_and_reported():
     failed = [r for r in result.history if r.status.startswith("failed")]
     assert failed and all("CLARABEL(max_iter=1): user_limit" in r.status for r in failed)
     assert all(math.isnan(r.true_cost) for r in failed)
+    # A failed trajectory solve still reports its trust radius; the other blocks have none.
+    assert all(math.isnan(r.trust_radius_m) == (r.block != "trajectory") for r in failed)
     assert result.iterations == 1
     assert result.stop_reason.startswith("every subproblem of round 1 failed; failed: CLARABEL")
     assert result.evaluation.feasible
@@ -114,3 +117,26 @@ def test_settings_are_checked():
         SCASettings(solver_attempts=())
     with pytest.raises(ValueError, match="scheme"):
         optimize(Scenario(), "fdma")
+
+
+def test_blocks_are_specs_swept_in_order_and_records_are_keyword_only(paper_runs):
+    history = paper_runs["noma"].history
+    swept = [r.block for r in history if r.iteration == 1 and r.block in BLOCKS]
+    assert list(dict.fromkeys(swept)) == list(BLOCKS) == ["power", "cpu", "trajectory"]
+    for record in history:  # the trust radius is recorded exactly for trust-region blocks
+        spec = BLOCKS.get(record.block)
+        assert math.isnan(record.trust_radius_m) != (spec is not None and spec.trust_region)
+    power = BLOCKS["power"]
+    with pytest.raises(ValueError, match="exactly one of trust_region and share"):
+        BlockSpec(
+            name="both",
+            build=power.build,
+            values=power.values,
+            share=power.share,
+            trust_region=True,
+        )
+    with pytest.raises(ValueError, match="exactly one of trust_region and share"):
+        BlockSpec(name="neither", build=power.build, values=power.values)
+    assert isinstance(power.share, Share)
+    with pytest.raises(TypeError):
+        IterationRecord(*(0 for _ in range(19)))  # keyword arguments only

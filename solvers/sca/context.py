@@ -26,6 +26,7 @@ from functools import cached_property
 
 import numpy as np
 
+from model.constraints import constraint_scales
 from model.evaluate import Evaluation, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
@@ -146,21 +147,13 @@ class Context:
 def worst_violation(evaluation: Evaluation, scenario) -> tuple[float, str]:
     """The largest violation of a plan relative to the bound it breaks, and its kind.
 
-    Each kind is divided by the scale of its bound (V_max, the altitude range, d_min, R_min^sec,
-    F_S^max, the UAV's energy budget, P_max, F_max); unfinished data counts as the kind
-    "unfinished", relative to L_k. (0.0, "") for a feasible plan.
+    Each kind is divided by the scale of its bound, the `scale` of its entry in
+    `model.constraints.CONSTRAINTS` (V_max, the altitude range, d_min, R_min^sec, F_S^max, the
+    UAV's energy budget, P_max, F_max); unfinished data counts as the kind "unfinished",
+    relative to L_k. (0.0, "") for a feasible plan.
     """
     s = scenario
-    scales = {
-        "speed": s.max_speed_mps,
-        "altitude": s.max_altitude_m - s.min_altitude_m,
-        "collision": s.min_eve_distance_m,
-        "secrecy": s.min_secrecy_rate_bps,
-        "uav_cpu": s.max_uav_cpu_hz,
-        "uav_energy": s.uav_energy_budget_j,
-        "power": s.max_tx_power_w,
-        "frequency": s.max_user_cpu_hz,
-    }
+    scales = constraint_scales(s)
     worst, kind = 0.0, ""
     for name, report in evaluation.violations.items():
         relative = report.worst / scales[name] if scales[name] > 0.0 else report.worst

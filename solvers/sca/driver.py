@@ -29,6 +29,9 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from operator import attrgetter
 
 import numpy as np
 
@@ -54,10 +57,79 @@ __all__ = ["optimize"]
 
 logger = logging.getLogger(__name__)
 
-BUILDERS = {
-    "power": build_power_problem,
-    "cpu": build_cpu_problem,
-    "trajectory": build_trajectory_problem,
+
+@dataclass(frozen=True, kw_only=True)
+class Share:
+    """How a conservative block's solution becomes a plan: the solved variable is a share in
+    [0, 1] of a bound per slot and user, applied to one field of the plan."""
+
+    variable: str  # the subproblem's variable (an attribute of the builder's variables)
+    field: str  # the plan field it sets
+    bound: Callable[[Context], float]  # the bound the share is of (a `context.units` entry)
+    allowed: Callable[[Iterate], np.ndarray]  # (N, K) users that may get a nonzero value
+    applied: Callable[[Iterate], np.ndarray]  # (N, K) the values the model applies now
+
+
+@dataclass(frozen=True, kw_only=True)
+class BlockSpec:
+    """One block of the BCD: its window subproblem and how the driver steps on it.
+
+    A conservative block (`share` set; power, CPU) takes `_Run.convex_step`: its subproblem
+    bounds the model and is tight at the iterate, so a step is backtracked on a model veto. A
+    trust-region block (the trajectory) takes `_Run.trajectory_step`: its rate model is not a
+    proven bound, so the step lies in a trust region and must pass the ratio test; that step
+    writes the positions and calls `values` with the trust radius and curvature factor too.
+    Adding a conservative block is one entry in `BLOCKS` plus its builder and values.
+    """
+
+    name: str  # the block's name in the history ("power", "cpu", "trajectory")
+    build: Callable  # (window_slots, num_users) -> the DPP problem, built once
+    values: Callable[..., dict]  # (context, iterate, window, params, ...) -> parameter values
+    first_slot: int = 0  # the first slot the block moves: q_S(0) is fixed, so 1 for trajectory
+    trust_region: bool = False  # a trust region and a ratio test, not backtracking
+    share: Share | None = None  # conservative blocks: how the solution becomes a plan
+
+    def __post_init__(self) -> None:
+        if self.trust_region == (self.share is not None):
+            raise ValueError(f"block {self.name!r}: exactly one of trust_region and share")
+
+
+# The blocks in the order a round sweeps them.
+BLOCKS: dict[str, BlockSpec] = {
+    spec.name: spec
+    for spec in (
+        BlockSpec(
+            name="power",
+            build=build_power_problem,
+            values=power_values,
+            share=Share(
+                variable="power",
+                field="tx_power_w",
+                bound=attrgetter("units.power_w"),
+                allowed=attrgetter("transmitting"),
+                applied=attrgetter("effective_power_w"),
+            ),
+        ),
+        BlockSpec(
+            name="cpu",
+            build=build_cpu_problem,
+            values=cpu_values,
+            share=Share(
+                variable="cpu",
+                field="cpu_hz",
+                bound=attrgetter("units.cpu_hz"),
+                allowed=attrgetter("active"),
+                applied=attrgetter("plan.cpu_hz"),
+            ),
+        ),
+        BlockSpec(
+            name="trajectory",
+            build=build_trajectory_problem,
+            values=trajectory_values,
+            first_slot=1,
+            trust_region=True,
+        ),
+    )
 }
 
 
@@ -87,7 +159,13 @@ def optimize(scenario, scheme: str = "noma", settings: SCASettings | None = None
     context = Context.build(scenario, scheme, settings)
     start = starting_plan(context)
     run = _Run(context, make_iterate(context, start.plan))
-    run.record(0, "start", -1, f"start: {start.method}", True, run.iterate)
+    run.record(
+        iteration=0,
+        block="start",
+        status=f"start: {start.method}",
+        accepted=True,
+        candidate=run.iterate,
+    )
     stop_reason = "max_iter"
     rng = np.random.default_rng(settings.seed)
     iterations = stalled = 0
@@ -96,8 +174,8 @@ def optimize(scenario, scheme: str = "noma", settings: SCASettings | None = None
         merit_before, best_before = run.iterate.merit, run.best.cost
         accepted_before, records_before = run.accepted_steps, len(run.history)
         offset = 0 if iteration == 1 else int(rng.integers(settings.window_slots))
-        for block in BUILDERS:
-            run.sweep(iteration, block, offset)
+        for spec in BLOCKS.values():
+            run.sweep(iteration, spec, offset)
         if settings.add_transmissions:
             run.schedule(iteration)
         logger.info(
@@ -113,7 +191,7 @@ def optimize(scenario, scheme: str = "noma", settings: SCASettings | None = None
             f" ({run.round_worst[1]})" if run.round_worst[1] else "",
         )
         run.round_worst = (0.0, "")
-        solves = [r for r in run.history[records_before:] if r.block in BUILDERS]
+        solves = [r for r in run.history[records_before:] if r.block in BLOCKS]
         if solves and all(r.status.startswith("failed") for r in solves):
             stop_reason = f"every subproblem of round {iteration} failed; {solves[0].status}"
             break
@@ -158,30 +236,40 @@ class _Run:
 
     # --- bookkeeping --------------------------------------------------------------------------
     def timings(self, total_s: float) -> Timings:
-        return Timings(total_s, self.compile_s, self.cvxpy_s, self.solver_s, self.solves)
+        return Timings(
+            total_s=total_s,
+            compile_s=self.compile_s,
+            cvxpy_s=self.cvxpy_s,
+            solver_s=self.solver_s,
+            solves=self.solves,
+        )
 
-    def subproblem(self, block: str) -> Subproblem:
-        builder = BUILDERS[block]
+    def subproblem(self, spec: BlockSpec) -> Subproblem:
         size, users = self.settings.window_slots, self.context.scenario.num_users
         if self.settings.reuse_problems:
-            return shared_subproblem(builder, size, users)
-        return Subproblem(builder, size, users)
+            return shared_subproblem(spec.build, size, users)
+        return Subproblem(spec.build, size, users)
 
     def record(
         self,
+        *,
         iteration: int,
         block: str,
-        window_start: int,
         status: str,
         accepted: bool,
         candidate: Iterate | None,
+        window_start: int = -1,
         report: SolveReport | None = None,
         predicted: float = math.nan,
+        trust_radius_m: float = math.nan,
     ) -> None:
-        """Append a record; a feasible candidate with a lower true cost becomes the best."""
+        """Append a record; a feasible candidate with a lower true cost becomes the best.
+
+        `window_start` is -1 for a step without a window (the start, a schedule update);
+        `predicted` and `trust_radius_m` are the trajectory step's, NaN for other steps.
+        """
         if accepted:
-            if block != "start":
-                self.accepted_steps += 1
+            self.accepted_steps += 1  # the start's too: only the per-round difference is read
             if candidate.cost < self.best.cost:
                 self.best = candidate
         worst, kind = (
@@ -217,64 +305,64 @@ class _Run:
                 cvxpy_s=report.cvxpy_s if report is not None else 0.0,
                 compile_s=report.compile_s if report is not None else 0.0,
                 solver=report.solver if report is not None else "",
-                trust_radius_m=self.trust_radius_m if block == "trajectory" else math.nan,
+                trust_radius_m=trust_radius_m,
             )
         )
 
     # --- the blocks ---------------------------------------------------------------------------
-    def sweep(self, iteration: int, block: str, offset: int) -> None:
-        """Solve `block` over every window of the plan, the grid shifted by `offset`."""
+    def sweep(self, iteration: int, spec: BlockSpec, offset: int) -> None:
+        """Solve a block over every window of the plan, the grid shifted by `offset`."""
         size = self.settings.window_slots
-        # The trajectory block moves q_S(1 .. N) (q_S(0) is fixed); the others slots 0 .. N-1.
-        first = 1 if block == "trajectory" else 0
+        # A block moves slots first_slot .. N - 1 + first_slot: the trajectory q_S(1 .. N).
+        first = spec.first_slot
+        step = self.trajectory_step if spec.trust_region else self.convex_step
         for start in window_starts(self.iterate.num_slots, size, offset):
             start += first
             if start >= self.iterate.num_slots + first:  # the plan has shrunk past it
                 continue
             window = Window(start, size, self.iterate.num_slots)
-            step = self.trajectory_step if block == "trajectory" else self.convex_step
-            step(iteration, block, window)
+            step(iteration, spec, window)
 
-    def solve_window(self, iteration, block, window, values_of):
+    def solve_window(self, iteration: int, spec: BlockSpec, window: Window, values_of):
         """Solve a block's window problem; None (and a record) if every solver attempt fails."""
         try:
             return solve(
-                self.subproblem(block),
+                self.subproblem(spec),
                 values_of,
                 self.settings.solver_attempts,
                 reuse=self.settings.reuse_problems,
             )
         except SubproblemError as error:
-            logger.warning("%s window at slot %d not solved: %s", block, window.start, error)
-            self.record(iteration, block, window.start, f"failed: {error}", False, None)
+            logger.warning("%s window at slot %d not solved: %s", spec.name, window.start, error)
+            self.record(
+                iteration=iteration,
+                block=spec.name,
+                window_start=window.start,
+                status=f"failed: {error}",
+                accepted=False,
+                candidate=None,
+                trust_radius_m=self.trust_radius_m if spec.trust_region else math.nan,
+            )
             return None, None
 
-    def convex_step(self, iteration: int, block: str, window: Window) -> None:
+    def convex_step(self, iteration: int, spec: BlockSpec, window: Window) -> None:
         """A power or CPU step: conservative, tight at the iterate; backtrack on a model veto."""
-        context, iterate = self.context, self.iterate
-        # Per block: its parameter values, its variable (a share of the bound), the users it may
-        # give a nonzero value, the bound, the values the model applies now, the plan's field.
-        if block == "power":
-            values_of, variable, allowed = power_values, "power", iterate.transmitting
-            bound, applied, field = context.units.power_w, iterate.effective_power_w, "tx_power_w"
-        else:
-            values_of, variable, allowed = cpu_values, "cpu", iterate.active
-            bound, applied, field = context.units.cpu_hz, iterate.plan.cpu_hz, "cpu_hz"
+        context, iterate, share = self.context, self.iterate, spec.share
         built, report = self.solve_window(
-            iteration, block, window, lambda params: values_of(context, iterate, window, params)
+            iteration, spec, window, lambda params: spec.values(context, iterate, window, params)
         )
         if built is None:
             return
-        rows = slice(window.start, window.stop)
-        solved = np.clip(getattr(built.variables, variable).value[: window.live], 0.0, 1.0)
-        target = np.where(allowed[rows], solved * bound, 0.0)
-        current = applied[rows]
+        rows, field = slice(window.start, window.stop), share.field
+        solved = np.clip(getattr(built.variables, share.variable).value[: window.live], 0.0, 1.0)
+        target = np.where(share.allowed(iterate)[rows], solved * share.bound(context), 0.0)
+        current = share.applied(iterate)[rows]
         status = "rejected: no fall of the merit"
         candidate = None
         for halving in range(self.settings.backtracking_steps + 1):
-            share = 0.5**halving
+            step = 0.5**halving
             values = getattr(iterate.plan, field).copy()
-            values[rows] = current + share * (target - current)
+            values[rows] = current + step * (target - current)
             candidate = make_iterate(context, iterate.plan.with_changes(**{field: values}))
             if not candidate.feasible:
                 status = "rejected: the model finds it infeasible"
@@ -282,27 +370,35 @@ class _Run:
             if candidate.merit < iterate.merit:
                 self.iterate = candidate
                 self.record(
-                    iteration,
-                    block,
-                    window.start,
-                    _accepted(report, share),
-                    True,
-                    candidate,
-                    report,
+                    iteration=iteration,
+                    block=spec.name,
+                    window_start=window.start,
+                    status=_accepted(report, step),
+                    accepted=True,
+                    candidate=candidate,
+                    report=report,
                 )
                 return
             break
-        self.record(iteration, block, window.start, status, False, candidate, report)
+        self.record(
+            iteration=iteration,
+            block=spec.name,
+            window_start=window.start,
+            status=status,
+            accepted=False,
+            candidate=candidate,
+            report=report,
+        )
 
-    def trajectory_step(self, iteration: int, block: str, window: Window) -> None:
+    def trajectory_step(self, iteration: int, spec: BlockSpec, window: Window) -> None:
         """A trajectory step: modelled rates in a trust region, accepted on the model's ratio."""
         context, iterate, settings = self.context, self.iterate, self.settings
         radius, factor = self.trust_radius_m, self.curvature_factor
         built, report = self.solve_window(
             iteration,
-            block,
+            spec,
             window,
-            lambda params: trajectory_values(context, iterate, window, params, radius, factor),
+            lambda params: spec.values(context, iterate, window, params, radius, factor),
         )
         if built is None:
             return
@@ -332,7 +428,17 @@ class _Run:
             status, accept = f"optimal, ratio {actual / predicted:.3g}", True
         if restored:
             status += ", insecure powers raised"
-        self.record(iteration, block, window.start, status, accept, candidate, report, predicted)
+        self.record(
+            iteration=iteration,
+            block=spec.name,
+            window_start=window.start,
+            status=status,
+            accepted=accept,
+            candidate=candidate,
+            report=report,
+            predicted=predicted,
+            trust_radius_m=radius,
+        )
         lowest, highest = settings.curvature_factor / 16.0, settings.curvature_factor * 16.0
         if accept:
             self.iterate = candidate
@@ -351,7 +457,13 @@ class _Run:
         if accepted:
             self.iterate = candidate
         status = f"added {added} transmission(s)" if accepted else "nothing added"
-        self.record(iteration, "schedule", -1, status, accepted, candidate)
+        self.record(
+            iteration=iteration,
+            block="schedule",
+            status=status,
+            accepted=accepted,
+            candidate=candidate,
+        )
 
 
 def _broken_only_by_secrecy(candidate: Iterate) -> bool:
@@ -361,8 +473,8 @@ def _broken_only_by_secrecy(candidate: Iterate) -> bool:
     return broken == {"secrecy"}
 
 
-def _accepted(report, share: float) -> str:
-    return report.status if share == 1.0 else f"{report.status}, step halved to {share:g}"
+def _accepted(report, step: float) -> str:
+    return report.status if step == 1.0 else f"{report.status}, step halved to {step:g}"
 
 
 def _progress_objective_at_iterate(context, iterate, window, progress, values) -> float:

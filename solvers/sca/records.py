@@ -14,7 +14,7 @@ from model.plan import Plan
 __all__ = ["IterationRecord", "SCAResult", "Timings"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class IterationRecord:
     """One step of the optimiser: a window solve of a block, a schedule update, or the start.
 
@@ -44,7 +44,7 @@ class IterationRecord:
     trust_radius_m: float  # trajectory steps: the box half-width used (NaN otherwise)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Timings:
     """Where the time of an optimisation went. [s]"""
 
