@@ -6,14 +6,16 @@ Side by side in one run, on the same environment (the paper's scenario, NOMA) wi
 networks (64-128-256-256-128-64, ReLU), buffer (10 000), batch (128), learning start (128) and
 one gradient step per environment step, for each torch thread count:
 
-- training throughput in environment steps per second of `drl.ddpg.train` and of
+- training throughput in environment steps per second of `drl.train` and of
   `stable_baselines3.DDPG.learn`, each timed over the same number of steps once learning runs
   (after about one episode), in a fresh process per measurement (the target is >= 1.5x
-  stable-baselines3's at the same thread count), and, for reference, stable-baselines3 with
+  stable-baselines3's at the same thread count), and, for reference, uavmec with autograd
+  forming its gradients (``DDPGConfig(backward="autograd")``) and stable-baselines3 with
   subnormal floats flushed to zero as uavmec's update runs;
 - the floor: FLOPs of one training step over the GEMM throughput measured on the step's own
   matrix shapes, beside the measured step time (target: within 1.5x of the floor);
-- the breakdown of uavmec's step into its update and its collect-and-store part;
+- the breakdown of uavmec's step into its update (with either backward) and its
+  collect-and-store part;
 - the greedy policy's decision latency per slot (target <= 200 us);
 - the paper's budget (1000 episodes) extrapolated from the measured rate and episode length.
 """
@@ -32,8 +34,16 @@ import numpy as np
 import pandas as pd
 import torch
 
-from drl.ddpg import LOG_FILE, DDPGAgent, DDPGConfig, ReplayBuffer, train
-from drl.env import UavMecEnv, action_size, observation_size
+from drl import (
+    LOG_FILE,
+    DDPGAgent,
+    DDPGConfig,
+    ReplayBuffer,
+    UavMecEnv,
+    action_size,
+    observation_size,
+    train,
+)
 from model.scenario import Scenario
 
 HIDDEN = (64, 128, 256, 256, 128, 64)
@@ -100,13 +110,13 @@ def measured_gemm_seconds(gemms, repeat: int = 50) -> float:
 
 
 # --- throughput ---------------------------------------------------------------------------------
-def uavmec_rate(steps: int, seed: int = 0) -> tuple[float, float]:
-    """Steps per second of `drl.ddpg.train` after its first episode, and the mean episode length.
+def uavmec_rate(steps: int, backward: str = "manual", seed: int = 0) -> tuple[float, float]:
+    """Steps per second of `drl.train` after its first episode, and the mean episode length.
 
     The clock runs from the end of the first episode (learning has started) to the end of the
     episode that reaches `steps` more; per-episode work (evaluation, log, checkpoints) counts.
     """
-    config = DDPGConfig(episodes=10**6, seed=seed)
+    config = DDPGConfig(episodes=10**6, seed=seed, backward=backward)
     marks: list[tuple[float, int]] = []
 
     def mark(row: dict) -> bool:  # stops the run once `steps` steps are timed
@@ -155,12 +165,12 @@ def stable_baselines3_rate(steps: int, *, flush_denormal: bool, seed: int = 0) -
     return rate
 
 
-def update_and_collect_ms(repeat: int = 300) -> tuple[float, float]:
+def update_and_collect_ms(repeat: int = 300, backward: str = "manual") -> tuple[float, float]:
     """Median time of one update and of one collect-and-store step, in milliseconds."""
     scenario = Scenario()
     k = scenario.num_users
     torch.manual_seed(0)
-    agent = DDPGAgent(observation_size(k), action_size(k), DDPGConfig())
+    agent = DDPGAgent(observation_size(k), action_size(k), DDPGConfig(backward=backward))
     buffer = ReplayBuffer(10_000, observation_size(k), action_size(k), np.random.default_rng(0))
     env = UavMecEnv(scenario)
     rng = np.random.default_rng(1)
@@ -209,12 +219,16 @@ def measure(what: str, threads: int, steps: int):
     torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))])
     if what == "uavmec":
         return uavmec_rate(steps)
+    if what == "uavmec-autograd":
+        return uavmec_rate(steps, backward="autograd")
     if what == "sb3":
         return stable_baselines3_rate(steps, flush_denormal=False)
     if what == "sb3-flushed":
         return stable_baselines3_rate(steps, flush_denormal=True)
     if what == "breakdown":
         return update_and_collect_ms()
+    if what == "breakdown-autograd":
+        return update_and_collect_ms(backward="autograd")
     if what == "latency":
         return greedy_latency_us()
     if what == "gemm":
@@ -253,11 +267,25 @@ def main() -> None:
     context = multiprocessing.get_context("spawn")
     for threads in args.threads:
         with context.Pool(1, maxtasksperchild=1) as pool:
-            seconds, (ours, episode_steps), theirs, theirs_flushed, breakdown, latency_us = (
-                in_fresh_process(pool, what, threads, args.steps, args.repeat)
-                for what in ("gemm", "uavmec", "sb3", "sb3-flushed", "breakdown", "latency")
-            )
-        update_ms, collect_ms = breakdown
+            measured = {
+                what: in_fresh_process(pool, what, threads, args.steps, args.repeat)
+                for what in (
+                    "gemm",
+                    "uavmec",
+                    "uavmec-autograd",
+                    "sb3",
+                    "sb3-flushed",
+                    "breakdown",
+                    "breakdown-autograd",
+                    "latency",
+                )
+            }
+        seconds, (ours, episode_steps) = measured["gemm"], measured["uavmec"]
+        ours_autograd, _ = measured["uavmec-autograd"]
+        theirs, theirs_flushed = measured["sb3"], measured["sb3-flushed"]
+        update_ms, collect_ms = measured["breakdown"]
+        update_autograd_ms, _ = measured["breakdown-autograd"]
+        latency_us = measured["latency"]
         throughput = gemm_flops(full_gemms) / seconds
         floor_full_ms = 1e3 * seconds
         floor_ours_ms = 1e3 * gemm_flops(ours_gemms) / throughput
@@ -270,9 +298,11 @@ def main() -> None:
             f"{floor_ours_ms:.2f} ms (uavmec's GFLOP)"
         )
         print(f"uavmec DDPG                               {ours:7.1f} steps/s")
+        print(f"uavmec DDPG, autograd backward            {ours_autograd:7.1f} steps/s")
         print(f"stable-baselines3 DDPG                    {theirs:7.1f} steps/s")
         print(f"stable-baselines3 DDPG, denormals flushed {theirs_flushed:7.1f} steps/s")
         print(f"speed-up over stable-baselines3           {ours / theirs:7.2f}x (target >= 1.5x)")
+        print(f"  with the autograd backward              {ours_autograd / theirs:7.2f}x")
         print(
             f"uavmec step time                          {step_ms:7.2f} ms = "
             f"{step_ms / floor_full_ms:.2f}x the floor of 0.42 GFLOP, "
@@ -280,7 +310,8 @@ def main() -> None:
         )
         print(
             f"  of which the update                     {update_ms:7.2f} ms "
-            f"({update_ms / floor_ours_ms:.2f}x uavmec's floor)"
+            f"({update_ms / floor_ours_ms:.2f}x uavmec's floor; "
+            f"{update_autograd_ms:.2f} ms with the autograd backward)"
         )
         print(f"  of which collect and store              {collect_ms:7.2f} ms")
         print(f"greedy decision per slot                  {latency_us:7.1f} us (target <= 200 us)")

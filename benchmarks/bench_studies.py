@@ -18,7 +18,7 @@ import pandas as pd
 
 from model.scenario import Scenario
 from studies.grid import Cell, prepare_study_dir, run_grid
-from studies.methods import run_cell
+from studies.methods import method_names, run_cell
 from studies.presets import method_settings
 
 TIMING_COLUMNS = ["solve_time_s", "decision_time_us"]
@@ -33,7 +33,7 @@ def timed_grid(study_dir: Path, cells, config, workers: int) -> tuple[float, pd.
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--method", default="sca")
+    parser.add_argument("--method", default="sca", choices=method_names())
     parser.add_argument("--cells", type=int, default=8)
     parser.add_argument("--preset", default="quick")
     args = parser.parse_args()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -38,6 +39,8 @@ __all__ = [
     "DEFAULT_MAX_SLOTS",
     "ENV_ID",
     "SILENCE_THRESHOLD",
+    "ActionLayout",
+    "ObservationLayout",
     "UavMecEnv",
     "action_size",
     "observation_size",
@@ -61,15 +64,78 @@ SILENCE_THRESHOLD = 0.1
 POSITION_EXPANSION = (0, 1, 2, 0, 1, 2, 0, 1)
 ENERGY_EXPANSION = 5
 
+# The UAV's own decisions, first in the action, each scaled to its range in `UavMecEnv`.
+MOTION_ACTIONS = ("speed", "polar_angle", "azimuth")
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Where each part of the observation lies for K users: the table in `UavMecEnv`.
+
+    ``ObservationLayout.of(k)`` gives the slices; `num_users` inverts `size` (a saved actor's
+    input size gives its K).
+    """
+
+    position: slice
+    """q_S(n), expanded by `POSITION_EXPANSION`."""
+    energy: slice
+    """E_S(n) - E_S^min, repeated `ENERGY_EXPANSION` times."""
+    secrecy: slice
+    """R^sec_k of the slot just played, one per user."""
+    remaining: slice
+    """L_k(n), the data still to compute, one per user."""
+    size: int
+    """Entries in all, 2K + 13."""
+
+    UAV_ENTRIES: ClassVar[int] = len(POSITION_EXPANSION) + ENERGY_EXPANSION
+    """Entries before the users' (13)."""
+
+    @classmethod
+    def of(cls, num_users: int) -> ObservationLayout:
+        position = slice(0, len(POSITION_EXPANSION))
+        energy = slice(position.stop, cls.UAV_ENTRIES)
+        secrecy = slice(energy.stop, energy.stop + num_users)
+        remaining = slice(secrecy.stop, secrecy.stop + num_users)
+        return cls(position, energy, secrecy, remaining, remaining.stop)
+
+    @classmethod
+    def num_users(cls, size: int) -> int:
+        """K of an observation with `size` entries; ValueError if no K gives that size."""
+        num_users, odd = divmod(size - cls.UAV_ENTRIES, 2)
+        if num_users < 1 or odd:
+            raise ValueError(f"no number of users gives an observation of {size} entries")
+        return num_users
+
+
+@dataclass(frozen=True)
+class ActionLayout:
+    """Where each decision lies in the action for K users: the table in `UavMecEnv`."""
+
+    motion: slice
+    """The UAV's `MOTION_ACTIONS`: speed v(n), polar angle theta(n), azimuth phi(n)."""
+    power: slice
+    """Transmit power p_k(n), one per user."""
+    cpu: slice
+    """CPU frequency f_k(n), one per user."""
+    size: int
+    """Entries in all, 3 + 2K."""
+
+    @classmethod
+    def of(cls, num_users: int) -> ActionLayout:
+        motion = slice(0, len(MOTION_ACTIONS))
+        power = slice(motion.stop, motion.stop + num_users)
+        cpu = slice(power.stop, power.stop + num_users)
+        return cls(motion, power, cpu, cpu.stop)
+
 
 def observation_size(num_users: int) -> int:
     """Entries of the observation, 2K + 13 (the actor's input)."""
-    return len(POSITION_EXPANSION) + ENERGY_EXPANSION + 2 * num_users
+    return ObservationLayout.of(num_users).size
 
 
 def action_size(num_users: int) -> int:
     """Entries of the action, 3 + 2K."""
-    return 3 + 2 * num_users
+    return ActionLayout.of(num_users).size
 
 
 def peak_secrecy_rate_bps(scenario: Scenario, scheme: str) -> float:
@@ -91,7 +157,7 @@ class UavMecEnv(gym.Env):
     The agent is the UAV: each slot it picks its velocity and every user's transmit power and
     CPU frequency (Section III-A). The physics is `model.transition.slot_transition`.
 
-    ## Observation, Box(0, 1, (2K + 13,), float32)
+    ## Observation, Box(0, 1, (2K + 13,), float32), sliced by `ObservationLayout`
 
     | entries        | value                                   | normalised by        |
     |----------------|-----------------------------------------|----------------------|
@@ -103,7 +169,7 @@ class UavMecEnv(gym.Env):
     R^sec_max is `peak_secrecy_rate_bps`; every entry is clipped to [0, 1] (only the energy can
     leave it, by going negative in the last slot).
 
-    ## Action, Box(0, 1, (3 + 2K,), float32)
+    ## Action, Box(0, 1, (3 + 2K,), float32), sliced by `ActionLayout`
 
     | entries       | decision                        | scaled to            |
     |---------------|---------------------------------|----------------------|
@@ -184,8 +250,10 @@ class UavMecEnv(gym.Env):
 
         s = self.scenario
         k = s.num_users
-        self.observation_space = spaces.Box(0.0, 1.0, (observation_size(k),), np.float32)
-        self.action_space = spaces.Box(0.0, 1.0, (action_size(k),), np.float32)
+        self.observation_layout = ObservationLayout.of(k)
+        self.action_layout = ActionLayout.of(k)
+        self.observation_space = spaces.Box(0.0, 1.0, (self.observation_layout.size,), np.float32)
+        self.action_space = spaces.Box(0.0, 1.0, (self.action_layout.size,), np.float32)
 
         # Action scaling of Section III-B: multiply by (V_max, pi, 2 pi, P_max, F_max).
         self._power_scale = s.max_tx_power_w
@@ -236,14 +304,14 @@ class UavMecEnv(gym.Env):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         s = self.episode_scenario
-        k = s.num_users
+        slices = self.action_layout
         a = np.clip(np.asarray(action, dtype=float), 0.0, 1.0)
-        speed, polar, azimuth = a[:3] * self._motion_scale
-        power_action = a[3 : 3 + k]
+        speed, polar, azimuth = a[slices.motion] * self._motion_scale
+        power_action = a[slices.power]
         tx_power_w = np.where(
             power_action < self.silence_threshold, 0.0, power_action * self._power_scale
         )
-        cpu_hz = a[3 + k :] * self._cpu_scale
+        cpu_hz = a[slices.cpu] * self._cpu_scale
 
         state = self._state
         heading = spherical_step_m(state.position_m, speed, polar, azimuth, s.slot_s)
@@ -320,14 +388,14 @@ class UavMecEnv(gym.Env):
     # --- helpers ------------------------------------------------------------------------------
     def _observation(self, state: SlotState, secrecy_rate_bps) -> np.ndarray:
         s = self.episode_scenario
-        k = s.num_users
+        slices = self.observation_layout
         position = state.position_m / self._position_scale
         energy = state.uav_energy_left_j / s.uav_energy_budget_j
-        observation = np.empty(observation_size(k), dtype=np.float32)
-        observation[:8] = position[list(POSITION_EXPANSION)]
-        observation[8:13] = energy
-        observation[13 : 13 + k] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
-        observation[13 + k :] = state.remaining_bits / s.task_bits
+        observation = np.empty(slices.size, dtype=np.float32)
+        observation[slices.position] = position[list(POSITION_EXPANSION)]
+        observation[slices.energy] = energy
+        observation[slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
+        observation[slices.remaining] = state.remaining_bits / s.task_bits
         return np.clip(observation, 0.0, 1.0, out=observation)
 
     def _require_episode(self) -> _EpisodeRecord:

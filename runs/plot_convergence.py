@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from drl.ddpg import LOG_FILE
+from drl import LOG_FILE
 from studies.figures import plot_convergence
 from studies.tables import write_csv
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from drl.ddpg import LOG_FILE, greedy_plan, load_agent
+from drl import LOG_FILE, greedy_plan, load_agent
 from model.evaluate import evaluate
 from studies.methods import evaluation_row
 

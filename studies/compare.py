@@ -9,7 +9,6 @@ paper's budgets.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,60 +16,56 @@ import pandas as pd
 
 from model.scenario import Scenario
 from studies.grid import Cell, run_study
-from studies.methods import optional_methods_missing, run_cell, schemes_of
+from studies.methods import (
+    METHODS,
+    method_spec,
+    optional_methods_missing,
+    require_methods,
+    run_cell,
+)
 from studies.presets import method_settings
 from studies.tables import format_table, summarize_runs, write_csv
 
-__all__ = ["PRESETS", "ComparePreset", "compare_cells", "run_compare"]
-
-# Methods whose plan does not depend on the seed run once per layout and scheme (SCA's seed only
-# shifts its window grid).
-SEEDLESS = frozenset({"local", "fly-and-serve", "shared-hover", "sca"})
-# Methods that transmit nothing run once, not per scheme.
-# Methods tied to the paper's layout: the shipped policies were trained on it.
-PAPER_LAYOUT_ONLY = frozenset({"ddpg-shipped"})
-
-COMPARE_METHODS = (
-    "local",
-    "fly-and-serve",
-    "shared-hover",
-    "sca",
-    "ddpg",
-    "ddpg-shipped",
-    "td3",
-    "sac",
-)
+__all__ = ["PRESETS", "ComparePreset", "compare_cells", "compare_methods", "run_compare"]
 
 
 @dataclass(frozen=True)
 class ComparePreset:
-    """How big a comparison is: layouts, seeds, and each method's settings."""
+    """How big a comparison is: random layouts and seeds (each method's settings are its
+    `MethodSpec`'s at the preset of the same name)."""
 
     name: str
     random_layouts: int
     seeds: tuple[int, ...]
-    methods: dict[str, dict]
 
 
 PRESETS: dict[str, ComparePreset] = {
-    "quick": ComparePreset("quick", 1, (0,), method_settings("quick", COMPARE_METHODS)),
-    "default": ComparePreset("default", 2, (0,), method_settings("default", COMPARE_METHODS)),
-    "paper": ComparePreset("paper", 10, (0, 1, 2), method_settings("paper", COMPARE_METHODS)),
+    "quick": ComparePreset("quick", 1, (0,)),
+    "default": ComparePreset("default", 2, (0,)),
+    "paper": ComparePreset("paper", 10, (0, 1, 2)),
 }
-# ddpg-shipped has three policies per scheme, one per training seed.
-SHIPPED_SEEDS = (0, 1, 2)
+
+
+def compare_methods() -> tuple[str, ...]:
+    """The methods a comparison runs by default: every registered one marked ``in_compare``."""
+    return tuple(name for name, spec in METHODS.items() if spec.in_compare)
 
 
 def compare_cells(preset: ComparePreset, methods=None) -> list[Cell]:
-    """The grid of a comparison: method x scheme x layout x seed."""
+    """The grid of a comparison: method x scheme x layout x seed.
+
+    A seedless method runs with the preset's first seed, one with ``fixed_seeds`` with those;
+    one tied to the paper's layout runs on it alone.
+    """
     layouts = ["paper"] + [f"random-{i}" for i in range(preset.random_layouts)]
     cells = []
-    for method in preset.methods if methods is None else methods:
-        seeds = preset.seeds[:1] if method in SEEDLESS else preset.seeds
-        if method in PAPER_LAYOUT_ONLY:
-            seeds = SHIPPED_SEEDS
-        for scheme in schemes_of(method):
-            for layout in layouts[:1] if method in PAPER_LAYOUT_ONLY else layouts:
+    for method in compare_methods() if methods is None else methods:
+        spec = method_spec(method)
+        seeds = preset.seeds if spec.seeded else preset.seeds[:1]
+        if spec.fixed_seeds is not None:
+            seeds = spec.fixed_seeds
+        for scheme in spec.schemes:
+            for layout in layouts[:1] if spec.paper_layout_only else layouts:
                 for seed in seeds:
                     cells.append(Cell(method, scheme, layout, seed))
     return cells
@@ -81,6 +76,7 @@ def run_compare(
     scenario: Scenario | None = None,
     preset: str = "default",
     *,
+    methods=None,
     workers: int = 1,
     backend: str = "local",
     address: str | None = None,
@@ -88,6 +84,13 @@ def run_compare(
     echo=print,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run (or resume) a comparison and write runs.csv and summary.csv under `out_dir`.
+
+    Parameters
+    ----------
+    methods : sequence of str, optional
+        The methods to compare, refused up front if one cannot run here; by default
+        `compare_methods()`, skipping (with a line saying so) those whose optional dependency is
+        missing.
 
     Returns
     -------
@@ -98,18 +101,24 @@ def run_compare(
         raise ValueError(f"preset = {preset!r} is not known; allowed: {', '.join(PRESETS)}")
     chosen = PRESETS[preset]
     scenario = Scenario() if scenario is None else scenario
-    missing = optional_methods_missing(chosen.methods)
-    for method, reason in missing.items():
-        echo(f"skipping {method}: {reason}")
-    methods = {m: s for m, s in chosen.methods.items() if m not in missing}
+    if methods is None:
+        methods = compare_methods()
+        missing = optional_methods_missing(methods)
+        for method, reason in missing.items():
+            echo(f"skipping {method}: {reason}")
+        methods = [m for m in methods if m not in missing]
+    else:
+        methods = list(dict.fromkeys(methods))
+        method_settings(chosen.name, methods)  # an unknown name is refused before anything runs
+        require_methods(methods)
     config = {
         "study": "compare",
         "preset": chosen.name,
         "random_layouts": chosen.random_layouts,
         "seeds": list(chosen.seeds),
-        "methods": methods,
+        "methods": method_settings(chosen.name, methods),
     }
-    cells = compare_cells(dataclasses.replace(chosen, methods=methods))
+    cells = compare_cells(chosen, methods)
     study, rows = run_study(
         out_dir,
         scenario,

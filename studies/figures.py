@@ -31,7 +31,7 @@ from model.cost import average_cost
 from model.plan import Plan
 from model.scenario import Scenario
 from studies.grid import Cell, cell_file, run_study
-from studies.methods import require_methods, run_cell, schemes_of
+from studies.methods import method_spec, require_methods, run_cell, schemes_of
 from studies.presets import method_settings
 from studies.tables import write_csv
 
@@ -89,7 +89,7 @@ def plot_lines(axis, table: pd.DataFrame, x: str, y: str, group, label) -> None:
 # --- Fig. 3: convergence -------------------------------------------------------------------------
 def _convergence_grid(preset: str, methods) -> list[Cell]:
     weights = (0.5,) if preset == "quick" else (0.2, 0.5, 0.8)
-    return _sweep([m for m in methods if m != "local"], "energy_weight", weights)
+    return _sweep([m for m in methods if not method_spec(m).schemeless], "energy_weight", weights)
 
 
 def _draw_convergence(study, cells, runs, scenario) -> pd.DataFrame:
@@ -166,7 +166,7 @@ def _draw_weights(study, cells, runs, scenario) -> pd.DataFrame:
 
 # --- Fig. 5: trajectory ------------------------------------------------------------------------
 def _trajectory_grid(preset: str, methods) -> list[Cell]:
-    return [Cell(m, "noma", "paper", 0) for m in methods if m != "local"]
+    return [Cell(m, "noma", "paper", 0) for m in methods if "noma" in schemes_of(m)]
 
 
 def _draw_trajectory(study, cells, runs, scenario) -> pd.DataFrame:

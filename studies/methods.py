@@ -1,8 +1,14 @@
-"""Every method a study can run, behind one signature, and the cell function that runs them.
+"""Every method a study can run: one `MethodSpec` each, in one registry, and the cell function.
 
 A method takes a scenario, a scheme, a seed and its settings and returns a `MethodRun`: the plan
 it hands over and how long it took. `run_cell` judges that plan with `model.evaluate` like every
 other method's, so the rows of a study differ only in the method.
+
+Everything a study, a preset or the CLI knows about a method is its `MethodSpec` (how it runs,
+its schemes, whether its plan depends on the seed, the layouts it can run on, its optional
+dependency, its settings per preset); the compare's grid, `studies.presets.method_settings`,
+`require_methods` and the CLI's ``--methods`` are built from `METHODS`, the registry. A researcher
+adds a method from their own code with `register_method` (see the README's "Adding a method").
 
 `solve_time_s` is the time a method needs before its first decision (an optimiser's solve, an
 agent's training); `decision_time_us` is the time per slot decision when the plan is executed
@@ -18,12 +24,15 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import io
+import json
 import math
+import re
 import statistics
 import tempfile
 import time
 import tomllib
-from collections.abc import Callable
+import types
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,20 +43,34 @@ from model.evaluate import VIOLATION_KINDS, Evaluation, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
 from model.scenario_file import scenario_from_mapping
+from model.transition import SCHEMES
 from solvers.baselines import NoFeasiblePlanError
 from studies.grid import Cell, CellResult
 
 # Where `ddpg-shipped` finds its policies: the repository's runs/ folder.
 SHIPPED_RUNS = Path(__file__).resolve().parent.parent / "runs"
 
+# The sizes of a study: a smoke run, what fits a 2-core machine, the paper's budgets.
+PRESET_NAMES = ("quick", "default", "paper")
+
+# The scheme of a method whose plan sends nothing: one cell instead of one per scheme.
+NO_SCHEME = "none"
+
 __all__ = [
     "METHODS",
+    "NO_SCHEME",
+    "PRESET_NAMES",
     "MethodRun",
+    "MethodSpec",
     "evaluation_row",
+    "method_names",
+    "method_spec",
     "optional_methods_missing",
+    "register_method",
     "require_methods",
     "run_cell",
     "schemes_of",
+    "unregister_method",
 ]
 
 
@@ -61,18 +84,188 @@ class MethodRun:
     files: dict[str, str] = field(default_factory=dict)  # e.g. a training log as CSV text
 
 
-# Methods whose plan sends nothing: one cell with scheme "none" instead of NOMA and TDMA.
-SCHEMELESS = frozenset({"local"})
+MethodFunction = Callable[[Scenario, str, int, dict], MethodRun]
+
+_NAME = re.compile(r"[a-z0-9][a-z0-9.+-]*")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MethodSpec:
+    """Everything the studies and the CLI know about one method."""
+
+    name: str
+    """Its name in `--methods`, the tables and the cells' keys: lower-case letters, digits,
+    ``-``, ``.`` and ``+``."""
+    run: MethodFunction
+    """``run(scenario, scheme, seed, settings) -> MethodRun``. Worker processes find it by its
+    module and name, so it is a module-level function (or one a module-level call built)."""
+    settings: Mapping[str, Mapping] = field(
+        default_factory=lambda: {preset: {} for preset in PRESET_NAMES}
+    )
+    """Its settings at each preset (a mapping per name of `PRESET_NAMES`, JSON values), passed to
+    `run` and written to the study's config.json; what a preset leaves out is the method's own
+    default. By default, none at any preset."""
+    schemes: tuple[str, ...] = SCHEMES
+    """The schemes a study runs it in; ``(NO_SCHEME,)`` for a plan that sends nothing (one cell,
+    judged in any scheme)."""
+    seeded: bool = True
+    """Whether its plan depends on the seed; a seedless method runs with the study's first seed
+    only."""
+    fixed_seeds: tuple[int, ...] | None = None
+    """Seeds it always runs with, whatever the study's (a shipped policy per training seed)."""
+    paper_layout_only: bool = False
+    """It runs on the scenario's own layout only, not on the compare's random layouts."""
+    dependency: str | None = None
+    """An optional module it imports; without it a study skips or refuses the method."""
+    extra: str | None = None
+    """The package extra that installs `dependency` (``pip install 'uavmec[<extra>]'``)."""
+    in_compare: bool = True
+    """Part of `uavmec study compare`'s default methods."""
+
+    def __post_init__(self) -> None:
+        where = f"MethodSpec {self.name!r}"
+        if not isinstance(self.name, str) or _NAME.fullmatch(self.name) is None:
+            raise ValueError(
+                f"{where}: name must be lower-case letters, digits, '-', '.' or '+', starting "
+                "with a letter or digit"
+            )
+        if not callable(self.run):
+            raise TypeError(f"{where}: run = {self.run!r} is not callable")
+        if not isinstance(self.settings, Mapping) or set(self.settings) != set(PRESET_NAMES):
+            given = sorted(self.settings) if isinstance(self.settings, Mapping) else self.settings
+            raise ValueError(
+                f"{where}: settings must map each preset {', '.join(PRESET_NAMES)} to the "
+                f"method's settings; given: {given!r}"
+            )
+        settings = {}
+        for preset in PRESET_NAMES:
+            values = self.settings[preset]
+            if not isinstance(values, Mapping) or not all(isinstance(k, str) for k in values):
+                raise ValueError(f"{where}: settings[{preset!r}] must be a mapping of names")
+            try:
+                settings[preset] = json.loads(json.dumps(dict(values)))  # a plain, private copy
+            except (TypeError, ValueError) as error:
+                raise ValueError(
+                    f"{where}: settings[{preset!r}] must be JSON values: {error}"
+                ) from None
+        object.__setattr__(self, "settings", types.MappingProxyType(settings))
+        schemes = tuple(self.schemes)
+        if schemes != (NO_SCHEME,) and (
+            not schemes or len(set(schemes)) < len(schemes) or not set(schemes) <= set(SCHEMES)
+        ):
+            raise ValueError(
+                f"{where}: schemes = {self.schemes!r}; allowed: distinct schemes of "
+                f"{', '.join(SCHEMES)}, or ({NO_SCHEME!r},) for a plan that sends nothing"
+            )
+        object.__setattr__(self, "schemes", schemes)
+        if self.fixed_seeds is not None:
+            seeds = tuple(self.fixed_seeds)
+            if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+                raise ValueError(f"{where}: fixed_seeds must be None or a non-empty tuple of ints")
+            object.__setattr__(self, "fixed_seeds", seeds)
+        for flag in ("seeded", "paper_layout_only", "in_compare"):
+            if not isinstance(getattr(self, flag), bool):
+                raise TypeError(f"{where}: {flag} = {getattr(self, flag)!r} must be a bool")
+        if self.dependency is not None and not isinstance(self.dependency, str):
+            raise TypeError(f"{where}: dependency must be a module name or None")
+        if self.extra is not None and self.dependency is None:
+            raise ValueError(f"{where}: extra = {self.extra!r} names no dependency to install")
+
+    @property
+    def schemeless(self) -> bool:
+        """Its plan sends nothing: it runs once, not per scheme."""
+        return self.schemes == (NO_SCHEME,)
+
+    def missing_dependency(self) -> str | None:
+        """Why it cannot run here (its dependency is not installed), or None."""
+        if self.dependency is None or importlib.util.find_spec(self.dependency) is not None:
+            return None
+        install = f" (pip install 'uavmec[{self.extra}]')" if self.extra else ""
+        return f"{self.dependency} is not installed{install}"
+
+
+# --- the registry -----------------------------------------------------------------------------
+_REGISTRY: dict[str, MethodSpec] = {}
+
+METHODS: Mapping[str, MethodSpec] = types.MappingProxyType(_REGISTRY)
+"""Every method a study can run, by name, in the order registered: a read-only live view."""
+
+
+def register_method(spec: MethodSpec) -> MethodSpec:
+    """Add a method to the studies, the presets and the CLI's ``--methods``; returns `spec`.
+
+    A method registered at run time is known in this process: a study with ``workers=1`` runs
+    it here; worker processes (``workers > 1``) and Ray know it only if their import of your
+    module registers it too (register at the top level of an importable module, not under
+    ``if __name__ == "__main__"``).
+
+    Raises
+    ------
+    TypeError
+        If `spec` is not a `MethodSpec`.
+    ValueError
+        If a method of that name is registered already.
+    """
+    if not isinstance(spec, MethodSpec):
+        raise TypeError(f"register_method takes a MethodSpec, not {type(spec).__name__}")
+    if spec.name in _REGISTRY:
+        raise ValueError(
+            f"method {spec.name!r} is registered already; choose another name or call "
+            f"unregister_method({spec.name!r}) first"
+        )
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def unregister_method(name: str) -> MethodSpec:
+    """Remove a method from the registry and return its spec (ValueError if it is not known)."""
+    spec = method_spec(name)
+    del _REGISTRY[name]
+    return spec
+
+
+def method_names() -> tuple[str, ...]:
+    """Every registered method, in the order registered."""
+    return tuple(_REGISTRY)
+
+
+def method_spec(name: str) -> MethodSpec:
+    """The spec of a registered method, or a ValueError naming those allowed."""
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"method {name!r} is not known; allowed: {', '.join(_REGISTRY)}") from None
 
 
 def schemes_of(method: str) -> tuple[str, ...]:
     """The schemes a study runs `method` in."""
-    return ("none",) if method in SCHEMELESS else ("noma", "tdma")
+    return method_spec(method).schemes
 
 
-MethodFunction = Callable[[Scenario, str, int, dict], MethodRun]
+def require_methods(methods) -> None:
+    """ValueError naming every method asked for whose optional dependency is missing."""
+    missing = optional_methods_missing(methods)
+    if missing:
+        raise ValueError("; ".join(f"method {m} cannot run: {why}" for m, why in missing.items()))
 
 
+def optional_methods_missing(methods) -> dict[str, str]:
+    """The methods among `methods` that cannot run here, with the reason (unknown names are
+    left to `studies.presets.method_settings` to refuse)."""
+    missing = {}
+    for method in methods:
+        spec = _REGISTRY.get(method)
+        reason = None if spec is None else spec.missing_dependency()
+        if reason is not None:
+            missing[method] = reason
+    return missing
+
+
+def _per_preset(quick: dict, default: dict, paper: dict) -> dict[str, dict]:
+    return {"quick": quick, "default": default, "paper": paper}
+
+
+# --- the methods ------------------------------------------------------------------------------
 def _local(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
     from solvers.baselines import local_plan
 
@@ -134,7 +327,7 @@ def _decision_time_us(act, observation, repeat: int = 200) -> float:
 
 def _ddpg(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
     """The paper's DDPG-based TDRA agent, trained in the cell; its training log comes along."""
-    from drl.ddpg import DDPGConfig, greedy_episode, train
+    from drl import DDPGConfig, greedy_episode, train
 
     config = DDPGConfig(seed=seed, **settings)
     with _one_torch_thread(), tempfile.TemporaryDirectory(prefix="uavmec-ddpg-") as run_dir:
@@ -152,7 +345,7 @@ def _ddpg_shipped(scenario: Scenario, scheme: str, seed: int, settings: dict) ->
     """A DDPG policy shipped in the repository, trained with the paper's budget by
     ``runs/train_paper_budget.sh`` on the paper's scenario; its training time is the one its
     log recorded. It runs only on the scenario it was trained on."""
-    from drl.ddpg import greedy_episode, load_agent
+    from drl import greedy_episode, load_agent
 
     run_dir = Path(settings.get("runs_dir", SHIPPED_RUNS)) / f"ddpg-{scheme}-seed{seed}"
     with _one_torch_thread():
@@ -170,40 +363,78 @@ def _ddpg_shipped(scenario: Scenario, scheme: str, seed: int, settings: dict) ->
     return MethodRun(episode.plan, training_s, decision_us, files={"train_log.csv": log})
 
 
-# The paper's networks (Section IV-A) for the peers, so that only the algorithm differs.
-PAPER_HIDDEN_LAYERS = [64, 128, 256, 256, 128, 64]
+# --- stable-baselines3 peers ------------------------------------------------------------------
+# Shared with the DDPG agent so that only the algorithm differs: the environment, the networks
+# (DDPGConfig.hidden_sizes, Section IV-A), the discount and the number of environment steps; the
+# off-policy peers also share its replay buffer, batch and warm-up. The rest of each algorithm's
+# settings are stable-baselines3's defaults. Every name these return may be set per preset.
 
 
-def _stable_baselines_peer(algorithm: str) -> MethodFunction:
-    """A stable-baselines3 peer (TD3 or SAC) trained on uavmec's environment.
+def _off_policy_arguments(ddpg) -> dict:
+    """TD3, SAC: DDPG's replay buffer, mini-batch, discount, warm-up and networks."""
+    return {
+        "buffer_size": ddpg.buffer_size,
+        "batch_size": ddpg.batch_size,
+        "gamma": ddpg.gamma,
+        "learning_starts": ddpg.learning_starts,
+        "policy_kwargs": {"net_arch": list(ddpg.hidden_sizes)},
+    }
 
-    Shared with the DDPG agent: the environment, the networks, the replay buffer size, the batch,
-    the discount and the number of environment steps; the algorithm's own settings (learning
-    rate, target smoothing, policy delay, entropy tuning) are stable-baselines3's defaults. The
-    plan is the trained policy's deterministic episode.
+
+def _on_policy_arguments(ddpg) -> dict:
+    """PPO: DDPG's discount and networks (ReLU, for the policy and the value function), and a
+    rollout of 1000 steps (about five early episodes) cut into 10 mini-batches of 100, so that
+    the default preset's 6000 steps make 6 updates and the paper's 200 000 make 200."""
+    import torch
+
+    hidden = list(ddpg.hidden_sizes)
+    return {
+        "n_steps": 1000,
+        "batch_size": 100,
+        "gamma": ddpg.gamma,
+        "policy_kwargs": {"net_arch": {"pi": hidden, "vf": hidden}, "activation_fn": torch.nn.ReLU},
+    }
+
+
+def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) -> MethodFunction:
+    """A stable-baselines3 algorithm trained on uavmec's environment for ``timesteps`` steps.
+
+    `arguments` gives the algorithm's keyword arguments from DDPG's configuration; the settings
+    are ``timesteps``, optionally ``max_slots`` (the environment's time limit) and any name of
+    `arguments`. The plan is the trained policy's deterministic episode.
     """
 
     def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
         import stable_baselines3
 
-        from drl.env import UavMecEnv
+        from drl import DDPGConfig, UavMecEnv
 
-        env = UavMecEnv(scenario, scheme, max_slots=settings.get("max_slots", 400))
+        settings = dict(settings)
+        timesteps = settings.pop("timesteps", None)
+        if timesteps is None:
+            raise ValueError(f"{algorithm}: the settings need timesteps (environment steps)")
+        limit = {"max_slots": settings.pop("max_slots")} if "max_slots" in settings else {}
+        chosen = arguments(DDPGConfig())
+        unknown = sorted(set(settings) - set(chosen))
+        if unknown:
+            allowed = ", ".join(["timesteps", "max_slots", *chosen])
+            raise ValueError(
+                f"{algorithm}: unknown setting(s) {', '.join(unknown)}; allowed: {allowed}"
+            )
+        chosen.update(settings)
+        rollout = chosen.get("n_steps")
+        if rollout is not None and timesteps % rollout:
+            raise ValueError(
+                f"{algorithm}: timesteps = {timesteps} is not a multiple of n_steps = {rollout}; "
+                "the last rollout would run past the step budget"
+            )
+        env = UavMecEnv(scenario, scheme, **limit)
         with _one_torch_thread():
             agent = getattr(stable_baselines3, algorithm)(
-                "MlpPolicy",
-                env,
-                buffer_size=10_000,
-                batch_size=128,
-                gamma=0.99,
-                learning_starts=settings.get("learning_starts", 128),
-                policy_kwargs={"net_arch": PAPER_HIDDEN_LAYERS},
-                seed=seed,
-                device="cpu",
-                verbose=0,
+                "MlpPolicy", env, **chosen, seed=seed, device="cpu", verbose=0
             )
             start = time.perf_counter()
-            agent.learn(total_timesteps=settings["timesteps"])
+            agent.learn(total_timesteps=timesteps)
             training_s = time.perf_counter() - start
             observation, _ = env.reset(seed=seed)
             finished = False
@@ -220,37 +451,77 @@ def _stable_baselines_peer(algorithm: str) -> MethodFunction:
     return run
 
 
-METHODS: dict[str, MethodFunction] = {
-    "local": _local,
-    "fly-and-serve": _heuristic("fly_and_serve_plan"),
-    "shared-hover": _heuristic("shared_hover_plan"),
-    "sca": _sca,
-    "ddpg": _ddpg,
-    "ddpg-shipped": _ddpg_shipped,
-    "td3": _stable_baselines_peer("TD3"),
-    "sac": _stable_baselines_peer("SAC"),
-}
+# --- the built-in methods, in the order the tables list them ----------------------------------
+# The learners get the same number of environment steps: an episode lasts about 200 slots before
+# the agent learns to finish early, so DDPG's episodes and the peers' timesteps are set at 200
+# steps an episode. DDPG's other settings are DDPGConfig's; the presets set budgets only.
+_PEER_STEPS = _per_preset(
+    {"timesteps": 200, "max_slots": 40}, {"timesteps": 6_000}, {"timesteps": 200_000}
+)
 
-
-# Peers that need an optional extra; a study skips them, with a line saying so, when it is absent.
-OPTIONAL_DEPENDENCIES = {"td3": "stable_baselines3", "sac": "stable_baselines3"}
-
-
-def require_methods(methods) -> None:
-    """ValueError naming every method asked for whose optional dependency is missing."""
-    missing = optional_methods_missing(methods)
-    if missing:
-        raise ValueError("; ".join(f"method {m} cannot run: {why}" for m, why in missing.items()))
-
-
-def optional_methods_missing(methods) -> dict[str, str]:
-    """The methods among `methods` that cannot run here, with the reason."""
-    missing = {}
-    for method in methods:
-        module = OPTIONAL_DEPENDENCIES.get(method)
-        if module is not None and importlib.util.find_spec(module) is None:
-            missing[method] = f"{module} is not installed (pip install 'uavmec[peers]')"
-    return missing
+register_method(MethodSpec(name="local", run=_local, schemes=(NO_SCHEME,), seeded=False))
+register_method(
+    MethodSpec(name="fly-and-serve", run=_heuristic("fly_and_serve_plan"), seeded=False)
+)
+register_method(MethodSpec(name="shared-hover", run=_heuristic("shared_hover_plan"), seeded=False))
+register_method(
+    MethodSpec(
+        name="sca",
+        run=_sca,
+        settings=_per_preset({"max_iter": 1}, {"max_iter": 8}, {"max_iter": 20}),
+        seeded=False,  # its seed only shifts its window grid
+    )
+)
+register_method(
+    MethodSpec(
+        name="ddpg",
+        run=_ddpg,
+        settings=_per_preset(
+            {"episodes": 2, "max_slots": 40},
+            {"episodes": 30},
+            {"episodes": 1000},  # Table IV's M_ep
+        ),
+    )
+)
+register_method(
+    MethodSpec(
+        name="ddpg-shipped",
+        run=_ddpg_shipped,
+        fixed_seeds=(0, 1, 2),  # three policies per scheme in runs/, one per training seed
+        paper_layout_only=True,  # they were trained on it
+    )
+)
+register_method(
+    MethodSpec(
+        name="td3",
+        run=_stable_baselines_peer("TD3", _off_policy_arguments),
+        settings=_PEER_STEPS,
+        dependency="stable_baselines3",
+        extra="peers",
+    )
+)
+register_method(
+    MethodSpec(
+        name="sac",
+        run=_stable_baselines_peer("SAC", _off_policy_arguments),
+        settings=_PEER_STEPS,
+        dependency="stable_baselines3",
+        extra="peers",
+    )
+)
+register_method(
+    MethodSpec(
+        name="ppo",
+        run=_stable_baselines_peer("PPO", _on_policy_arguments),
+        # quick: two rollouts of 100 steps in its 200
+        settings={
+            **_PEER_STEPS,
+            "quick": {**_PEER_STEPS["quick"], "n_steps": 100, "batch_size": 50},
+        },
+        dependency="stable_baselines3",
+        extra="peers",
+    )
+)
 
 
 def evaluation_row(evaluation: Evaluation) -> dict:
@@ -284,17 +555,18 @@ def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
     """Run one cell: build its scenario, run its method, judge the plan with `evaluate`."""
     base = scenario_from_mapping(tomllib.loads(scenario_toml), "study scenario")
     scenario = cell.scenario(base)
-    try:
-        method = METHODS[cell.method]
-    except KeyError:
+    spec = _REGISTRY.get(cell.method)
+    if spec is None:
         raise ValueError(
-            f"method {cell.method!r} is not known; allowed: {', '.join(METHODS)}"
-        ) from None
+            f"method {cell.method!r} is not known in this process; allowed: "
+            f"{', '.join(_REGISTRY)}. A method registered at run time is known to worker "
+            "processes only if importing its module registers it; or run with workers=1"
+        )
     settings = config.get("methods", {}).get(cell.method, {})
     row = cell.describe()
     start = time.perf_counter()
     try:
-        run = method(scenario, cell.scheme, cell.seed, settings)
+        run = spec.run(scenario, cell.scheme, cell.seed, settings)
     except NoFeasiblePlanError as error:
         row.update(_no_plan_row(str(error), time.perf_counter() - start))
         return CellResult(row=row, files={})

@@ -66,3 +66,28 @@ def test_bad_inputs_give_clean_messages(run, tmp_path):
     assert result.exit_code == 1 and "no power_<k>_w columns" in result.output
     result = run("evaluate", plan, "--scheme", "fdma")
     assert result.exit_code == 2 and "fdma" in result.output
+
+
+def test_study_compare_runs_a_subset_of_methods(run, tmp_path):
+    out = tmp_path / "compare"
+    options = ["--preset", "quick", "--workers", 1, "--out", out]
+    result = run("study", "compare", "--methods", "local, fly-and-serve,local", *options)
+    assert result.exit_code == 0, result.output
+    runs = pd.read_csv(out / "runs.csv")
+    assert runs["method"].tolist() == ["local"] * 2 + ["fly-and-serve"] * 4
+    assert sorted(json.loads((out / "config.json").read_text())["methods"]) == [
+        "fly-and-serve",
+        "local",
+    ]
+
+
+@pytest.mark.parametrize("verb", ["compare", "weights", "scale"])
+def test_an_unknown_method_lists_the_allowed_ones(run, tmp_path, verb):
+    from studies.methods import method_names
+
+    result = run("study", verb, "--methods", "sca,nope", "--out", tmp_path / verb)
+    assert result.exit_code == 2
+    assert f"unknown method(s) nope; allowed: {', '.join(method_names())}" in " ".join(
+        result.output.split()
+    )
+    assert not (tmp_path / verb).exists()

@@ -9,7 +9,8 @@ import torch
 from click.testing import CliRunner
 from numpy.testing import assert_array_equal
 
-from drl.ddpg import (
+import drl
+from drl import (
     CHECKPOINT_FILE,
     GREEDY_LOG_FILE,
     LOG_COLUMNS,
@@ -21,14 +22,16 @@ from drl.ddpg import (
     ReplayBatch,
     ReplayBuffer,
     TrainingDivergedError,
+    UavMecEnv,
+    action_size,
     greedy_episode,
     greedy_plan,
     load_agent,
     noise_scale,
+    observation_size,
     polyak_update,
     train,
 )
-from drl.env import UavMecEnv, action_size, observation_size
 from model.evaluate import evaluate
 from model.scenario_file import save_scenario
 from uavmec.cli import main
@@ -72,6 +75,19 @@ def test_config_defaults_are_table_iv():
         DDPGConfig(batch_size=20, buffer_size=10)
     with pytest.raises(ValueError, match="unknown"):
         DDPGConfig.from_dict({"episodes": 3, "epsilon": 0.1})
+    with pytest.raises(ValueError, match="backward"):
+        DDPGConfig(backward="finite differences")
+    # A configuration saved before a field existed reads it as its default.
+    older = {k: v for k, v in config.to_dict().items() if k not in ("backward", "twin_critic")}
+    assert DDPGConfig.from_dict(older) == config
+
+
+def test_the_package_exports_the_api():
+    for name in drl.__all__:
+        assert getattr(drl, name) is not None, name
+    assert set(drl.__all__) <= set(dir(drl))
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        drl.nothing  # noqa: B018
 
 
 def test_networks_have_the_papers_shape():
@@ -91,46 +107,69 @@ def test_noise_decays_to_its_floor():
 
 
 @pytest.mark.parametrize("sigmoid_output", [True, False])
-def test_hand_written_backward_matches_autograd(sigmoid_output):
+@pytest.mark.parametrize("frozen", [False, True])
+def test_hand_written_backward_matches_autograd(sigmoid_output, frozen):
     torch.manual_seed(0)
-    net = MLP([7, 16, 32, 5], sigmoid_output=sigmoid_output)
+    manual = MLP([7, 16, 32, 5], sigmoid_output=sigmoid_output)
+    reference = copy.deepcopy(manual)
+    reference.backward = "autograd"
     x = torch.rand(9, 7)
     grad_output = torch.randn(9, 5)
-    leaf = x.clone().requires_grad_(True)
-    (net(leaf) * grad_output).sum().backward()
-    expected, expected_input = net.flat.grad.clone(), leaf.grad
-    net.flat.grad = None
-    kept = []
-    net(x, kept)
-    grad_input = net.backward(grad_output, kept, input_grad=True)
-    torch.testing.assert_close(net.flat.grad, expected, rtol=1e-5, atol=1e-7)
-    torch.testing.assert_close(grad_input, expected_input, rtol=1e-5, atol=1e-7)
+    grads = []
+    for net in (manual, reference):
+        net.requires_grad_(not frozen)
+        leaf = x.clone().requires_grad_(True)
+        output = net(leaf)
+        (output * grad_output).sum().backward()
+        grads.append((output.detach(), net.flat.grad, leaf.grad))
+    (output, flat_grad, input_grad), (expected, expected_flat, expected_input) = grads
+    assert_array_equal(output, expected)  # the same forward either way
+    if frozen:
+        assert flat_grad is None and expected_flat is None
+    else:
+        torch.testing.assert_close(flat_grad, expected_flat, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(input_grad, expected_input, rtol=1e-5, atol=1e-7)
 
 
-def test_update_is_ddpg_as_autograd_computes_it():
-    """One update against CleanRL's autograd formulation of the same step."""
-    torch.manual_seed(0)
-    config = DDPGConfig(tau=0.01)
-    agent = DDPGAgent(6, 3, config)
-    reference = copy.deepcopy(agent)
+def random_batch(observation_size_, action_size_, batch_size=32) -> ReplayBatch:
     generator = torch.Generator().manual_seed(1)
-    batch = ReplayBatch(
-        torch.rand(32, 6, generator=generator),
-        torch.rand(32, 3, generator=generator),
-        torch.randn(32, 1, generator=generator),
-        torch.rand(32, 6, generator=generator),
-        (torch.rand(32, 1, generator=generator) < 0.3).float(),
+    return ReplayBatch(
+        torch.rand(batch_size, observation_size_, generator=generator),
+        torch.rand(batch_size, action_size_, generator=generator),
+        torch.randn(batch_size, 1, generator=generator),
+        torch.rand(batch_size, observation_size_, generator=generator),
+        (torch.rand(batch_size, 1, generator=generator) < 0.3).float(),
     )
+
+
+def assert_same_networks(agent, reference):
+    assert agent.networks().keys() == reference.networks().keys()
+    for name, net in agent.networks().items():
+        ours = torch.cat([p.reshape(-1) for p in net.parameters()])
+        theirs = torch.cat([p.reshape(-1) for p in reference.networks()[name].parameters()])
+        torch.testing.assert_close(ours, theirs, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("twin_critic", [False, True])
+def test_update_is_ddpg_as_autograd_computes_it(twin_critic):
+    """One update against CleanRL's autograd formulation of the same step (of TD3's clipped
+    double Q with twin critics), on networks that autograd differentiates."""
+    config = DDPGConfig(tau=0.01, twin_critic=twin_critic)
+    torch.manual_seed(0)
+    agent = DDPGAgent(6, 3, config)
+    torch.manual_seed(0)
+    reference = DDPGAgent(6, 3, dataclasses.replace(config, backward="autograd"))
+    batch = random_batch(6, 3)
     critic_loss, actor_loss = agent.update(batch)
 
+    critics = [reference.critic] + ([reference.critic2] if twin_critic else [])
+    targets = [reference.critic_target] + ([reference.critic2_target] if twin_critic else [])
     with torch.no_grad():
-        next_value = reference.critic_target(
-            batch.next_observations, reference.actor_target(batch.next_observations)
-        )
-        target = batch.rewards + 0.99 * (1 - batch.terminated) * next_value
-    expected_critic_loss = torch.nn.functional.mse_loss(
-        reference.critic(batch.observations, batch.actions), target
-    )
+        next_action = reference.actor_target(batch.next_observations)
+        next_value = torch.stack([q(batch.next_observations, next_action) for q in targets])
+        target = batch.rewards + 0.99 * (1 - batch.terminated) * next_value.min(dim=0).values
+    mse = torch.nn.functional.mse_loss
+    expected_critic_loss = sum(mse(q(batch.observations, batch.actions), target) for q in critics)
     reference.critic_optimizer.zero_grad()
     expected_critic_loss.backward()
     reference.critic_optimizer.step()
@@ -140,19 +179,28 @@ def test_update_is_ddpg_as_autograd_computes_it():
     reference.actor_optimizer.zero_grad()
     expected_actor_loss.backward()
     reference.actor_optimizer.step()
-    for online, target_net in (("actor", "actor_target"), ("critic", "critic_target")):
-        polyak_update(
-            getattr(reference, online).parameters(),
-            getattr(reference, target_net).parameters(),
-            0.01,
-        )
+    onlines, offlines = [reference.actor, *critics], [reference.actor_target, *targets]
+    for online, target_net in zip(onlines, offlines, strict=True):
+        polyak_update(online.parameters(), target_net.parameters(), 0.01)
 
     torch.testing.assert_close(critic_loss, expected_critic_loss.detach())
     torch.testing.assert_close(actor_loss, expected_actor_loss.detach())
-    for name in ("actor", "critic", "actor_target", "critic_target"):
-        ours = torch.cat([p.reshape(-1) for p in getattr(agent, name).parameters()])
-        theirs = torch.cat([p.reshape(-1) for p in getattr(reference, name).parameters()])
-        torch.testing.assert_close(ours, theirs, rtol=1e-5, atol=1e-7)
+    assert_same_networks(agent, reference)
+
+
+@pytest.mark.parametrize("twin_critic", [False, True])
+def test_the_autograd_backward_gives_the_same_updates(twin_critic):
+    config = DDPGConfig(twin_critic=twin_critic, batch_size=16)
+    agents = []
+    for backward in ("manual", "autograd"):
+        torch.manual_seed(0)
+        agents.append(DDPGAgent(9, 4, dataclasses.replace(config, backward=backward)))
+    batch = random_batch(9, 4, batch_size=16)
+    for _ in range(5):
+        losses, expected_losses = (agent.update(batch) for agent in agents)
+        torch.testing.assert_close(losses, expected_losses, rtol=1e-5, atol=1e-7)
+    assert_same_networks(*agents)
+    assert set(agents[0].state_dict()) == set(agents[1].state_dict())
 
 
 def test_polyak_update_moves_targets_by_tau():
@@ -246,6 +294,22 @@ def test_resume_after_an_interruption_continues_the_run(small, tmp_path):
     longer = dataclasses.replace(config, episodes=6)
     assert train(small, "noma", longer, tmp_path / "cut", resume=True, progress=False).episodes == 6
     assert read_log(tmp_path / "cut")["episode"].tolist() == [1, 2, 3, 4, 5, 6]
+
+
+def test_a_twin_critic_run_checkpoints_and_resumes(small, tmp_path):
+    config = quick_config(episodes=3, twin_critic=True)
+    train(small, "noma", config, tmp_path / "whole", progress=False)
+    shorter = dataclasses.replace(config, episodes=2)
+    cut = train(small, "noma", shorter, tmp_path / "cut", progress=False)
+    assert {"critic2", "critic2_target"} <= set(torch.load(cut.checkpoint_path)["agent"])
+    train(small, "noma", config, tmp_path / "cut", resume=True, progress=False)
+    for name in (LOG_FILE, GREEDY_LOG_FILE):
+        pd.testing.assert_frame_equal(
+            read_log(tmp_path / "cut", name), read_log(tmp_path / "whole", name)
+        )
+    single = dataclasses.replace(config, twin_critic=False)
+    with pytest.raises(ValueError, match="twin_critic = True, not False"):
+        train(small, "noma", single, tmp_path / "cut", resume=True, progress=False)
 
 
 def test_a_callback_can_stop_a_run_with_a_checkpoint(small, tmp_path):

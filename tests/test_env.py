@@ -11,8 +11,12 @@ from numpy.testing import assert_allclose, assert_array_equal
 import drl
 from drl.env import (
     DEFAULT_MAX_SLOTS,
+    ENERGY_EXPANSION,
     ENV_ID,
+    POSITION_EXPANSION,
     SILENCE_THRESHOLD,
+    ActionLayout,
+    ObservationLayout,
     UavMecEnv,
     action_size,
     observation_size,
@@ -24,11 +28,12 @@ from model.geometry import distance_to_disk_m, spherical_step_m
 
 def action(env, speed=0.5, polar=0.5, azimuth=0.5, power=0.5, cpu=0.5):
     """An action of the environment's size with one value per kind of decision."""
-    k = env.scenario.num_users
-    return np.array(
-        [speed, polar, azimuth, *np.broadcast_to(power, k), *np.broadcast_to(cpu, k)],
-        dtype=np.float32,
-    )
+    slices = env.action_layout
+    a = np.empty(slices.size, dtype=np.float32)
+    a[slices.motion] = speed, polar, azimuth
+    a[slices.power] = power
+    a[slices.cpu] = cpu
+    return a
 
 
 def play(env, actions, **reset):
@@ -76,6 +81,26 @@ def test_sizes_are_the_papers(k):
     assert action_size(k) == 3 + 2 * k
 
 
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_layouts_tile_the_observation_and_the_action(k):
+    observation, action_ = ObservationLayout.of(k), ActionLayout.of(k)
+    parts = [observation.position, observation.energy, observation.secrecy, observation.remaining]
+    assert [len(range(observation.size)[part]) for part in parts] == [
+        len(POSITION_EXPANSION),
+        ENERGY_EXPANSION,
+        k,
+        k,
+    ]
+    moves = [action_.motion, action_.power, action_.cpu]
+    assert [len(range(action_.size)[part]) for part in moves] == [3, k, k]
+    for layout_, slices in ((observation, parts), (action_, moves)):  # back to back, in order
+        assert [part.start for part in slices[1:]] == [part.stop for part in slices[:-1]]
+        assert slices[0].start == 0 and slices[-1].stop == layout_.size
+    assert ObservationLayout.num_users(observation.size) == k
+    with pytest.raises(ValueError, match="no number of users"):
+        ObservationLayout.num_users(observation.size + 1)
+
+
 def test_spaces_are_float32_unit_boxes(scenario):
     env = UavMecEnv(scenario)
     for space, size in ((env.observation_space, 23), (env.action_space, 13)):
@@ -100,12 +125,17 @@ def test_observation_after_a_step(scenario):
     evaluation = env.episode_evaluation()
     flows = evaluation.trace.flows
     left = evaluation.trace.uav_energy_left_j[1] / scenario.uav_energy_budget_j
-    assert_allclose(observation[8:13], left, rtol=1e-6)
-    rate_max = peak_secrecy_rate_bps(scenario, "noma")
-    assert_allclose(observation[13:18], flows.secrecy_rate_bps[0] / rate_max, rtol=1e-6)
-    assert_allclose(
-        observation[18:], evaluation.trace.remaining_bits[1] / scenario.task_bits, rtol=1e-6
+    slices = env.observation_layout
+    assert (slices.energy, slices.secrecy, slices.remaining) == (
+        slice(8, 13),
+        slice(13, 18),
+        slice(18, 23),
     )
+    assert_allclose(observation[slices.energy], left, rtol=1e-6)
+    rate_max = peak_secrecy_rate_bps(scenario, "noma")
+    assert_allclose(observation[slices.secrecy], flows.secrecy_rate_bps[0] / rate_max, rtol=1e-6)
+    remaining = evaluation.trace.remaining_bits[1] / scenario.task_bits
+    assert_allclose(observation[slices.remaining], remaining, rtol=1e-6)
     assert np.all(flows.secrecy_rate_bps[0] <= rate_max)
 
 

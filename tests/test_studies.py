@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -113,12 +114,29 @@ def test_a_method_without_a_plan_is_a_row_not_a_crash(scenario):
 
 def test_a_method_whose_dependency_is_missing_is_refused_up_front(tmp_path, monkeypatch):
     from studies import methods
+    from studies.compare import run_compare
     from studies.figures import run_figure
 
-    monkeypatch.setitem(methods.OPTIONAL_DEPENDENCIES, "td3", "no_such_module_here")
-    with pytest.raises(ValueError, match="method td3 cannot run: no_such_module_here"):
+    missing = dataclasses.replace(methods.METHODS["td3"], dependency="no_such_module_here")
+    monkeypatch.setitem(methods._REGISTRY, "td3", missing)
+    reason = "no_such_module_here is not installed (pip install 'uavmec[peers]')"
+    message = re.escape(f"method td3 cannot run: {reason}")
+    with pytest.raises(ValueError, match=message):
         run_figure("weights", tmp_path / "w", preset="quick", methods=["td3"], progress=False)
     assert not (tmp_path / "w").exists()
+    with pytest.raises(ValueError, match=message):
+        run_compare(tmp_path / "c", preset="quick", methods=["local", "td3"], progress=False)
+    assert not (tmp_path / "c").exists()
+    # compare's default list skips it with a line saying so (all but local and td3 left out)
+    for name, spec in list(methods.METHODS.items()):
+        if name not in ("local", "td3"):
+            monkeypatch.setitem(
+                methods._REGISTRY, name, dataclasses.replace(spec, in_compare=False)
+            )
+    lines = []
+    runs, _ = run_compare(tmp_path / "c", preset="quick", progress=False, echo=lines.append)
+    assert lines[0] == f"skipping td3: {reason}"
+    assert set(runs["method"]) == {"local"}
 
 
 def test_an_empty_method_list_is_refused():

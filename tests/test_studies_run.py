@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from model.evaluate import VIOLATION_KINDS
-from studies.compare import COMPARE_METHODS, run_compare
+from studies.compare import PRESETS, compare_cells, compare_methods, run_compare
 from studies.figures import FIGURES, run_figure
 from studies.grid import Cell, prepare_study_dir, run_grid
 from studies.methods import run_cell
@@ -47,7 +47,10 @@ def test_quick_compare_tables(quick_compare):
     written = pd.read_csv(out / "runs.csv")
     assert len(written) == len(runs) and len(pd.read_csv(out / "summary.csv")) == len(summary)
     assert set(RUN_COLUMNS) <= set(written.columns)
-    assert set(written["method"]) == set(COMPARE_METHODS)
+    assert set(written["method"]) == set(compare_methods())
+    # the on-policy peer runs in the quick compare: 2 schemes x 2 layouts, its 200 steps
+    ppo = written[written["method"] == "ppo"]
+    assert len(ppo) == 4 and (ppo["num_slots"] > 0).all() and ppo["no_plan"].isna().all()
     assert set(written["layout"]) == {"paper", "random-0"}
     table = pd.read_csv(out / "summary.csv")
     for column in (
@@ -117,12 +120,13 @@ def test_a_killed_study_resumes_without_recomputing(tmp_path):
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
     finished = {p: p.stat().st_mtime_ns for p in cells.glob("*.json")}
-    assert 10 <= len(finished) < 32, "the kill should land mid-study"
+    total = len(compare_cells(PRESETS["quick"]))
+    assert 10 <= len(finished) < total, "the kill should land mid-study"
     again = subprocess.run(command, capture_output=True, text=True, check=True)
-    assert f"resuming: {len(finished)} of 32 cells already done" in again.stdout + again.stderr
+    assert f"resuming: {len(finished)} of {total} cells already done" in again.stdout + again.stderr
     assert {p: p.stat().st_mtime_ns for p in finished} == finished  # untouched
-    assert len(list(cells.glob("*.json"))) == 32
-    assert len(pd.read_csv(out / "runs.csv")) == 32
+    assert len(list(cells.glob("*.json"))) == total
+    assert len(pd.read_csv(out / "runs.csv")) == total
 
 
 def _grid(study_dir: Path, backend: str, workers: int) -> pd.DataFrame:

@@ -16,7 +16,7 @@ from model.scenario import Scenario, ScenarioError, with_random_users
 from model.scenario_file import load_scenario, save_scenario, scenario_to_toml
 from model.transition import SCHEMES
 from studies.grid import BACKENDS
-from studies.presets import PRESET_NAMES
+from studies.methods import PRESET_NAMES, method_names
 
 SCENARIO_OPTION = click.option(
     "--scenario",
@@ -281,9 +281,51 @@ def _run_study(function, **kwargs) -> None:
         raise click.ClickException(str(error)) from None
 
 
+class _MethodsOption(click.Option):
+    """``--methods``: its help lists the methods registered when it is shown."""
+
+    @property
+    def help(self) -> str:
+        return (
+            "Comma-separated methods to run instead of the study's own; allowed: "
+            f"{', '.join(method_names())}."
+        )
+
+    @help.setter
+    def help(self, text) -> None:  # click sets it on creation; the registry decides
+        pass
+
+
+METHODS_OPTION = click.option(
+    "--methods",
+    cls=_MethodsOption,
+    default=None,
+    metavar="M1,M2",
+    callback=lambda context, parameter, text: parse_methods(text),
+)
+
+
+def parse_methods(text: str | None) -> tuple[str, ...] | None:
+    """The methods of a --methods option, checked against the registry (`studies.methods`)."""
+    if text is None:
+        return None
+    methods = tuple(dict.fromkeys(m.strip() for m in text.split(",") if m.strip()))
+    if not methods:
+        raise click.BadParameter(f"{text!r} names no method", param_hint="'--methods'")
+    allowed = method_names()
+    unknown = [m for m in methods if m not in allowed]
+    if unknown:
+        raise click.BadParameter(
+            f"unknown method(s) {', '.join(unknown)}; allowed: {', '.join(allowed)}",
+            param_hint="'--methods'",
+        )
+    return methods
+
+
 @study.command("compare")
 @study_options("results/compare")
-def study_compare(scenario_file, preset, out_dir, workers, backend, address) -> None:
+@METHODS_OPTION
+def study_compare(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
     """Every method and scheme on the paper's and seeded random layouts: runs.csv, summary.csv."""
     from studies.compare import run_compare
 
@@ -292,27 +334,11 @@ def study_compare(scenario_file, preset, out_dir, workers, backend, address) -> 
         out_dir=out_dir,
         scenario=read_scenario(scenario_file),
         preset=preset,
+        methods=methods,
         workers=workers,
         backend=backend,
         address=address,
     )
-
-
-METHODS_OPTION = click.option(
-    "--methods",
-    default=None,
-    metavar="M1,M2",
-    help="Comma-separated methods to run instead of the study's own (e.g. sca,ddpg).",
-)
-
-
-def _methods(text: str | None):
-    if text is None:
-        return None
-    methods = tuple(m.strip() for m in text.split(",") if m.strip())
-    if not methods:
-        raise click.BadParameter(f"{text!r} names no method", param_hint="'--methods'")
-    return methods
 
 
 def _figure_command(name: str, summary: str):
@@ -328,7 +354,7 @@ def _figure_command(name: str, summary: str):
             out_dir=out_dir,
             scenario=read_scenario(scenario_file),
             preset=preset,
-            methods=_methods(methods),
+            methods=methods,
             workers=workers,
             backend=backend,
             address=address,
@@ -354,7 +380,7 @@ def study_scale(scenario_file, preset, out_dir, workers, backend, address, metho
     """Cost and runtime of SCA/BCD and DDPG against K and the UAV's energy budget."""
     from studies.scale import run_scale
 
-    kwargs = {} if methods is None else {"methods": _methods(methods)}
+    kwargs = {} if methods is None else {"methods": methods}
     _run_study(
         run_scale,
         out_dir=out_dir,
@@ -444,7 +470,7 @@ def train_command(
 
     import torch
 
-    from drl.ddpg import DDPGConfig, TrainingDivergedError, greedy_plan, run_settings, train
+    from drl import DDPGConfig, TrainingDivergedError, greedy_plan, run_settings, train
 
     if device == "cuda" and not torch.cuda.is_available():
         raise click.ClickException("--device cuda: no CUDA device is available here")
@@ -494,7 +520,7 @@ def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) 
 
     The scenario is the one the policy was trained on unless --scenario is given.
     """
-    from drl.ddpg import greedy_plan, load_agent
+    from drl import greedy_plan, load_agent
 
     try:
         agent = load_agent(checkpoint)
@@ -525,6 +551,14 @@ def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) 
     help="Most BCD rounds [default: SCASettings' 20].",
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the window grid.")
+@click.option(
+    "--start",
+    "start_file",
+    metavar="PLAN.csv",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="Polish this feasible plan (a learner's, say) instead of the heuristics' start.",
+)
 def optimize_command(
     scenario_file: Path | None,
     scheme: str,
@@ -532,17 +566,25 @@ def optimize_command(
     history_file: Path | None,
     max_iter: int | None,
     seed: int,
+    start_file: Path | None,
 ) -> None:
-    """SCA/BCD optimiser: improve a feasible heuristic plan over power, CPU and trajectory.
+    """SCA/BCD optimiser: improve a feasible plan over power, CPU and trajectory.
 
-    Prints a line per round (true cost, worst violation among the round's candidates), then
-    writes the best plan found and evaluates it.
+    Starts from the better heuristic plan, or from --start's plan. Prints a line per round
+    (true cost, worst violation among the round's candidates), then writes the best plan found
+    and evaluates it.
     """
     import logging
 
     from solvers.sca import NoFeasiblePlanError, SCASettings, optimize
 
     resolved = read_scenario(scenario_file)
+    start = None
+    if start_file is not None:
+        try:
+            start = Plan.from_csv(start_file, resolved)
+        except PlanError as error:
+            raise click.ClickException(str(error)) from None
     limits = {} if max_iter is None else {"max_iter": max_iter}
     settings = SCASettings(seed=seed, **limits)
     # The optimiser logs a line per round; show them on stderr while it runs.
@@ -552,9 +594,10 @@ def optimize_command(
     level = progress.level
     progress.setLevel(logging.INFO)
     try:
-        result = optimize(resolved, scheme, settings)
+        result = optimize(resolved, scheme, settings, start=start)
     except NoFeasiblePlanError as error:
-        raise click.ClickException(str(error)) from None
+        where = "" if start_file is None else f"{start_file}: "
+        raise click.ClickException(f"{where}{error}") from None
     finally:
         progress.removeHandler(handler)
         progress.setLevel(level)
@@ -563,8 +606,9 @@ def optimize_command(
         result.write_history(history_file)
         click.echo(f"wrote {history_file} ({len(result.history)} records)")
     timings = result.timings
+    origin = result.start_method if start_file is None else str(start_file)
     click.echo(
-        f"started from {result.start_method} (cost {result.start_cost:.6g}); {result.iterations} "
+        f"started from {origin} (cost {result.start_cost:.6g}); {result.iterations} "
         f"round(s), {result.stop_reason}; {timings.total_s:.3g} s ({timings.solves} solves: "
         f"solver {timings.solver_s:.3g} s, cvxpy {timings.cvxpy_s:.3g} s, one-off compilation "
         f"{timings.compile_s:.3g} s)"

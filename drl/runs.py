@@ -1,0 +1,562 @@
+"""Runs of the DDPG agent: the training loop, its run directory, and the trained agent.
+
+`train` reads top to bottom: collect, store, update, log, checkpoint. `load_agent` brings back a
+trained actor and `greedy_episode` / `greedy_plan` fly it without noise.
+
+    from drl import DDPGConfig, train, load_agent, greedy_plan
+
+    run = train(Scenario(), "noma", DDPGConfig(episodes=300, seed=1), "runs/noma-1")
+    plan = greedy_plan(load_agent("runs/noma-1/policy.pt"))
+
+A run directory holds ``scenario.toml`` and ``config.json`` (what it ran with), ``log.csv`` (one
+row per training episode, rewritten atomically after each), ``checkpoint.pt`` (everything needed
+to resume: networks, optimisers, replay buffer, random states, counters; replaced atomically
+every ``checkpoint_every`` episodes and at the end), ``policy.pt`` (the actor and what it was
+trained on, for rollouts) and ``greedy.csv`` (the greedy policy's episode at each checkpoint),
+both written with each checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from drl.buffer import ReplayBuffer
+from drl.ddpg import DDPGAgent, DDPGConfig, noise_scale
+from drl.env import ObservationLayout, UavMecEnv, action_size, observation_size
+from drl.networks import MLP, actor_action, make_actor
+from model.atomic import atomic_path, atomic_write_text
+from model.evaluate import VIOLATION_KINDS, Evaluation
+from model.plan import Plan
+from model.scenario import Scenario
+from model.scenario_file import save_scenario
+
+__all__ = [
+    "CHECKPOINT_FILE",
+    "GREEDY_LOG_COLUMNS",
+    "GREEDY_LOG_FILE",
+    "LOG_COLUMNS",
+    "LOG_FILE",
+    "POLICY_FILE",
+    "GreedyEpisode",
+    "TrainedAgent",
+    "TrainingDivergedError",
+    "TrainingRun",
+    "greedy_episode",
+    "greedy_plan",
+    "load_agent",
+    "read_saved",
+    "run_settings",
+    "train",
+]
+
+CHECKPOINT_FILE = "checkpoint.pt"
+POLICY_FILE = "policy.pt"
+LOG_FILE = "log.csv"
+GREEDY_LOG_FILE = "greedy.csv"
+CHECKPOINT_FORMAT = 1
+
+
+# --- training ---------------------------------------------------------------------------------
+class TrainingDivergedError(RuntimeError):
+    """A loss or a return became NaN or infinite; the run stopped, its last checkpoint kept."""
+
+
+# What `evaluate` reports about an episode, as both logs write it.
+_FIGURE_COLUMNS = (
+    "cost",
+    "energy_j",
+    "delay_s",
+    "unfinished_bits",
+    *(f"violations_{kind}" for kind in VIOLATION_KINDS),
+    "steps",
+    "end",
+)
+LOG_COLUMNS = (
+    "episode",
+    "return",
+    *_FIGURE_COLUMNS,
+    "clipped_altitude",
+    "clipped_area",
+    "noise_scale",
+    "critic_loss",
+    "actor_loss",
+    "wall_time_s",
+)
+GREEDY_LOG_COLUMNS = ("episode", *_FIGURE_COLUMNS)
+
+
+class CsvLog:
+    """A CSV log with one row per episode, rewritten atomically after every row.
+
+    Rewriting the whole file keeps it a complete CSV whatever happens to the process; a
+    thousand rows take about a millisecond.
+    """
+
+    def __init__(self, path, columns) -> None:
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        self.rows: list[dict] = []
+
+    def load(self, up_to_episode: int) -> None:
+        """Read the log of a resumed run, keeping the rows of episodes <= `up_to_episode`."""
+        if self.path.exists():
+            with open(self.path, newline="", encoding="utf-8") as handle:
+                rows = list(csv.DictReader(handle))
+            self.rows = [row for row in rows if int(row["episode"]) <= up_to_episode]
+        self._write()
+
+    def append(self, row: dict) -> None:
+        self.rows.append(row)
+        self._write()
+
+    def _write(self) -> None:
+        with (
+            atomic_path(self.path) as temporary,
+            open(temporary, "w", newline="", encoding="utf-8") as handle,
+        ):
+            writer = csv.DictWriter(handle, fieldnames=self.columns)
+            writer.writeheader()
+            writer.writerows(self.rows)
+
+
+def _figures(evaluation: Evaluation, terminated: bool) -> dict:
+    """The `_FIGURE_COLUMNS` of an episode; floats written so that they read back exactly."""
+    if evaluation.unfinished_bits == 0.0:
+        end = "done"  # every task finished
+    elif terminated:
+        end = "energy"  # the UAV's energy budget is spent
+    else:
+        end = "time"  # truncated at max_slots
+    figures = {
+        "cost": repr(evaluation.cost),
+        "energy_j": repr(evaluation.energy_j),
+        "delay_s": repr(evaluation.delay_s),
+        "unfinished_bits": repr(evaluation.unfinished_bits),
+    }
+    for kind, report in evaluation.violations.items():
+        figures[f"violations_{kind}"] = report.slots
+    figures.update(steps=evaluation.num_slots, end=end)
+    return figures
+
+
+@dataclass(frozen=True)
+class TrainingRun:
+    """What `train` leaves: the run directory, its counters and the final actor."""
+
+    out_dir: Path
+    episodes: int  # episodes completed
+    steps: int  # environment steps taken
+    agent: TrainedAgent
+
+    @property
+    def log_path(self) -> Path:
+        return self.out_dir / LOG_FILE
+
+    @property
+    def greedy_log_path(self) -> Path:
+        return self.out_dir / GREEDY_LOG_FILE
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out_dir / CHECKPOINT_FILE
+
+    @property
+    def policy_path(self) -> Path:
+        return self.out_dir / POLICY_FILE
+
+
+def run_settings(out_dir) -> tuple[Scenario, str, DDPGConfig]:
+    """The scenario, scheme and configuration of the run in `out_dir` (from its checkpoint)."""
+    path = Path(out_dir) / CHECKPOINT_FILE
+    if not path.exists():
+        raise FileNotFoundError(f"{out_dir}: no {CHECKPOINT_FILE} to resume from")
+    saved = read_saved(path, "cpu")
+    return Scenario(**saved["scenario"]), saved["scheme"], DDPGConfig.from_dict(saved["config"])
+
+
+def train(
+    scenario: Scenario | None,
+    scheme: str,
+    config: DDPGConfig,
+    out_dir,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    callback: Callable[[dict], bool | None] | None = None,
+) -> TrainingRun:
+    """Train the DDPG-based TDRA agent (Algorithm 1) and keep the run in `out_dir`.
+
+    The same seed, configuration, torch thread count and device give the same logs row for row
+    (but for `wall_time_s`), and a resumed run continues exactly as the uninterrupted run would.
+
+    Parameters
+    ----------
+    scenario : Scenario or None
+        The system; the paper's if None.
+    scheme : {"noma", "tdma"}
+        NOMA at the UAV, or the TDMA benchmark.
+    config : DDPGConfig
+        Table IV and the choices the paper leaves open.
+    out_dir : str or Path
+        The run directory (created). A new run refuses a directory that holds one.
+    resume : bool
+        Continue the run in `out_dir` from its checkpoint: the episode counter, the logs (cut
+        back to the checkpoint's episode), networks, optimisers, replay buffer and every random
+        state. Its scenario, scheme and configuration must be the run's, except `episodes`
+        (to extend or shorten the run), `device` and `backward`.
+    progress : bool
+        Show a progress bar with the running return and cost (means of the last 10 episodes).
+    callback : callable, optional
+        Called with each episode's log row (a dict) after it is logged and any checkpoint is
+        written. Returning False stops the run after that episode, with a checkpoint. An
+        exception from it propagates as an interruption would: the run resumes from its last
+        checkpoint.
+
+    Returns
+    -------
+    TrainingRun
+
+    Raises
+    ------
+    TrainingDivergedError
+        If a loss or an episode's return is NaN or infinite.
+    """
+    scenario = Scenario() if scenario is None else scenario
+    out = Path(out_dir)
+    checkpoint_path = out / CHECKPOINT_FILE
+    log = CsvLog(out / LOG_FILE, LOG_COLUMNS)
+    greedy_log = CsvLog(out / GREEDY_LOG_FILE, GREEDY_LOG_COLUMNS)
+    k = scenario.num_users
+    env = UavMecEnv(
+        scenario,
+        scheme,
+        random_layout=config.random_layout,
+        max_slots=config.max_slots,
+        silence_threshold=config.silence_threshold,
+    )
+    # Every random stream comes from the seed: torch's for the networks' initialisation, and
+    # one numpy generator each for the noise, the replay sampling and the environment.
+    torch.manual_seed(config.seed)
+    noise_seed, replay_seed, env_seed = np.random.SeedSequence(config.seed).spawn(3)
+    noise_rng = np.random.default_rng(noise_seed)
+    env.np_random = np.random.default_rng(env_seed)
+    agent = DDPGAgent(observation_size(k), action_size(k), config)
+    buffer = ReplayBuffer(
+        config.buffer_size,
+        observation_size(k),
+        action_size(k),
+        np.random.default_rng(replay_seed),
+        config.device,
+    )
+    episodes_done, steps, wall_time_s = 0, 0, 0.0
+    if resume:
+        if not checkpoint_path.exists():
+            raise FileNotFoundError(f"{out}: no {CHECKPOINT_FILE} to resume from")
+        saved = read_saved(checkpoint_path, config.device)
+        _check_same_run(saved, scenario, scheme, config)
+        agent.load_state_dict(saved["agent"])
+        buffer.load_state_dict(saved["replay_buffer"])
+        noise_rng.bit_generator.state = saved["rng"]["noise"]
+        buffer.rng.bit_generator.state = saved["rng"]["replay"]
+        env.np_random.bit_generator.state = saved["rng"]["env"]
+        torch.set_rng_state(saved["rng"]["torch"])
+        episodes_done, steps = int(saved["episodes"]), int(saved["steps"])
+        wall_time_s = float(saved["wall_time_s"])
+        log.load(up_to_episode=episodes_done)
+        greedy_log.load(up_to_episode=episodes_done)
+    else:
+        if checkpoint_path.exists() or log.path.exists():
+            raise FileExistsError(
+                f"{out} holds a run; resume it (--resume) or choose another directory"
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        save_scenario(scenario, out / "scenario.toml", overwrite=True)
+        settings = {"scheme": scheme, "config": config.to_dict()}
+        atomic_write_text(out / "config.json", json.dumps(settings, indent=2) + "\n")
+
+    def checkpoint() -> None:
+        """Save checkpoint.pt and policy.pt, and log the greedy policy's episode."""
+        _save(
+            out,
+            agent=agent,
+            buffer=buffer,
+            rng={
+                "noise": noise_rng.bit_generator.state,
+                "replay": buffer.rng.bit_generator.state,
+                "env": env.np_random.bit_generator.state,
+                "torch": torch.get_rng_state(),
+            },
+            counters={"episodes": episodes_done, "steps": steps, "wall_time_s": wall_time_s},
+            scenario=scenario,
+            scheme=scheme,
+            config=config,
+        )
+        # On its own environment and the scenario's layout: no random stream is touched.
+        greedy = greedy_episode(agent, scenario, scheme)
+        greedy_log.append(
+            {"episode": episodes_done, **_figures(greedy.evaluation, greedy.terminated)}
+        )
+
+    bar = tqdm(
+        total=config.episodes,
+        initial=episodes_done,
+        desc=f"DDPG {scheme}",
+        unit="episode",
+        disable=not progress,
+    )
+    recent_returns: deque[float] = deque(maxlen=10)
+    recent_costs: deque[float] = deque(maxlen=10)
+    started = time.perf_counter() - wall_time_s
+    zero = torch.zeros((), device=agent.device)
+    for episode in range(episodes_done, config.episodes):
+        noise_std = noise_scale(config, episode)
+        observation, _ = env.reset()
+        episode_return = 0.0
+        clipped_altitude = clipped_area = 0
+        critic_loss_sum, actor_loss_sum, updates = zero.clone(), zero.clone(), 0
+        while True:
+            # Collect: a(n) = mu(s(n)) + N_n, clipped to [0, 1], played for one slot.
+            action = agent.explore(observation, noise_std, noise_rng)
+            next_observation, reward, terminated, truncated, info = env.step(action)
+            # Store (s(n), a(n), r(n), s(n+1)); a time limit is not a terminal state.
+            buffer.add(observation, action, reward, next_observation, terminated)
+            # Update the critic, the actor and the targets on a random mini-batch.
+            if len(buffer) >= config.learning_starts:
+                critic_loss, actor_loss = agent.update(buffer.sample(config.batch_size))
+                critic_loss_sum += critic_loss
+                actor_loss_sum += actor_loss
+                updates += 1
+            episode_return += reward
+            clipped_altitude += info["clipped_altitude"]
+            clipped_area += info["clipped_area"]
+            observation = next_observation
+            if terminated or truncated:
+                break
+
+        # Check: the losses cross to the host once per episode, not once per step.
+        critic_loss_mean, actor_loss_mean = (
+            torch.stack([critic_loss_sum, actor_loss_sum]) / max(updates, 1)
+        ).tolist()
+        if not all(map(math.isfinite, (critic_loss_mean, actor_loss_mean, episode_return))):
+            kept = (
+                f"{checkpoint_path} keeps episode {episodes_done}"
+                if checkpoint_path.exists()
+                else "no checkpoint was written yet"
+            )
+            raise TrainingDivergedError(
+                f"training diverged in episode {episode + 1}: critic loss {critic_loss_mean}, "
+                f"actor loss {actor_loss_mean}, return {episode_return}; the run stopped and "
+                f"{kept}. Lower the learning rates or check the rewards."
+            )
+
+        # Log the episode as `evaluate` judges its plan.
+        evaluation = env.episode_evaluation()
+        episodes_done = episode + 1
+        steps += evaluation.num_slots
+        wall_time_s = time.perf_counter() - started
+        row = {
+            "episode": episodes_done,
+            "return": repr(episode_return),
+            **_figures(evaluation, terminated),
+            "clipped_altitude": clipped_altitude,
+            "clipped_area": clipped_area,
+            "noise_scale": repr(noise_std),
+            "critic_loss": repr(critic_loss_mean) if updates else "",
+            "actor_loss": repr(actor_loss_mean) if updates else "",
+            "wall_time_s": f"{wall_time_s:.3f}",
+        }
+        log.append(row)
+        recent_returns.append(episode_return)
+        recent_costs.append(evaluation.cost)
+        bar.update()
+        bar.set_postfix(
+            {"return": f"{np.mean(recent_returns):.4g}", "cost": f"{np.mean(recent_costs):.4g}"}
+        )
+
+        # Checkpoint every `checkpoint_every` episodes and at the end.
+        due = episodes_done % config.checkpoint_every == 0 or episodes_done == config.episodes
+        if due:
+            checkpoint()
+        if callback is not None and callback(row) is False:
+            if not due:
+                checkpoint()
+            break
+    bar.close()
+    return TrainingRun(out, episodes_done, steps, load_agent(out / POLICY_FILE, config.device))
+
+
+def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config) -> None:
+    """Write checkpoint.pt (to resume) and policy.pt (to roll out), each atomically."""
+    common = {
+        "format": CHECKPOINT_FORMAT,
+        "scenario": scenario.to_dict(),
+        "scheme": scheme,
+        "config": config.to_dict(),
+        **counters,
+    }
+    checkpoint = {
+        **common,
+        "agent": agent.state_dict(),
+        "replay_buffer": buffer.state_dict(),
+        "rng": rng,
+    }
+    with atomic_path(out / CHECKPOINT_FILE) as temporary:
+        torch.save(checkpoint, temporary)
+    with atomic_path(out / POLICY_FILE) as temporary:
+        torch.save({**common, "actor": agent.actor.state_dict()}, temporary)
+
+
+def _check_same_run(saved: dict, scenario: Scenario, scheme: str, config: DDPGConfig) -> None:
+    """A resumed run must be the run it continues (its total episodes, its device and who forms
+    its gradients may change)."""
+    differences = []
+    if saved["scheme"] != scheme:
+        differences.append(f"scheme {saved['scheme']!r}, not {scheme!r}")
+    if Scenario(**saved["scenario"]) != scenario:
+        differences.append("another scenario")
+    free = ("episodes", "device", "backward")
+    # Through DDPGConfig, so that a field the saved run predates reads as its default.
+    saved_config = DDPGConfig.from_dict(saved["config"]).to_dict()
+    settled = {key: v for key, v in saved_config.items() if key not in free}
+    wanted = {key: v for key, v in config.to_dict().items() if key not in free}
+    differences += [
+        f"{key} = {settled[key]!r}, not {wanted[key]!r}"
+        for key in settled
+        if settled[key] != wanted[key]
+    ]
+    if differences:
+        raise ValueError("cannot resume: the run was trained with " + "; ".join(differences))
+
+
+# --- the trained agent ------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class TrainedAgent:
+    """A trained actor with what it was trained on: enough to act and to roll out a plan."""
+
+    actor: MLP
+    config: DDPGConfig
+    scenario: Scenario
+    scheme: str
+    episodes: int  # training episodes behind this actor
+
+    def greedy_action(self, observation: np.ndarray) -> np.ndarray:
+        """mu(s): the actor's action for one observation, float32 in [0, 1]."""
+        return actor_action(self.actor, observation, self.config.device)
+
+
+def read_saved(path: Path, device: str) -> dict:
+    """A ``policy.pt`` or ``checkpoint.pt`` written by `train`; ValueError naming the file if it
+    is anything else (another file, a truncated one, another format)."""
+    try:
+        saved = torch.load(path, map_location=device, weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as error:  # torch raises many kinds for a file that is not its own
+        raise ValueError(
+            f"{path} is not a uavmec DDPG checkpoint: torch cannot read it "
+            f"({type(error).__name__}: {error})"
+        ) from None
+    if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a uavmec DDPG checkpoint (format {CHECKPOINT_FORMAT})")
+    return saved
+
+
+def load_agent(path, device: str = "cpu") -> TrainedAgent:
+    """The actor of a run: a ``policy.pt`` or ``checkpoint.pt`` file, or a run directory.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``*.pt`` file written by `train`, or the run directory (its ``policy.pt``).
+    device : str
+        Where to put the actor.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / POLICY_FILE
+    saved = read_saved(path, device)
+    config = dataclasses.replace(DDPGConfig.from_dict(saved["config"]), device=device)
+    scenario = Scenario(**saved["scenario"])
+    k = scenario.num_users
+    actor = make_actor(observation_size(k), action_size(k), config.hidden_sizes).to(device)
+    # policy.pt holds the actor alone; checkpoint.pt holds it among the agent's networks.
+    actor.load_state_dict(saved["actor"] if "actor" in saved else saved["agent"]["actor"])
+    actor.requires_grad_(False)
+    return TrainedAgent(actor, config, scenario, saved["scheme"], int(saved["episodes"]))
+
+
+class GreedyEpisode(NamedTuple):
+    """The greedy policy's episode: its plan, the episode's figures and the scenario it ran on."""
+
+    plan: Plan
+    evaluation: Evaluation  # equal to `evaluate(scenario, plan, scheme)`
+    scenario: Scenario
+    terminated: bool  # False where the episode was truncated at max_slots
+
+
+def greedy_episode(
+    agent, scenario: Scenario | None = None, scheme: str | None = None, *, users_xy_m=None
+) -> GreedyEpisode:
+    """Run one episode with the actor's own actions, no noise, and hand it over as a plan.
+
+    Parameters
+    ----------
+    agent : TrainedAgent, DDPGAgent, str or Path
+        A trained agent, an agent in training, or a file or run directory for `load_agent`.
+    scenario : Scenario, optional
+        The system to fly in; the one the agent was trained on by default (needed for a
+        `DDPGAgent`). Its K must be the agent's.
+    scheme : {"noma", "tdma"}, optional
+        The agent's training scheme by default (needed for a `DDPGAgent`).
+    users_xy_m : array_like, optional
+        (K, 2) user positions of this episode [m]; the scenario's layout by default.
+    """
+    if isinstance(agent, (str, Path)):
+        agent = load_agent(agent)
+    if isinstance(agent, TrainedAgent):
+        scenario = agent.scenario if scenario is None else scenario
+        scheme = agent.scheme if scheme is None else scheme
+    elif scenario is None or scheme is None:
+        raise ValueError("greedy_episode of an agent in training needs its scenario and scheme")
+    expected = agent.actor.input_size
+    if observation_size(scenario.num_users) != expected:
+        raise ValueError(
+            f"the agent was trained for {ObservationLayout.num_users(expected)} users; the "
+            f"scenario has K = {scenario.num_users}"
+        )
+    config = agent.config
+    env = UavMecEnv(
+        scenario,
+        scheme,
+        max_slots=config.max_slots,
+        silence_threshold=config.silence_threshold,
+    )
+    options = None if users_xy_m is None else {"users_xy_m": users_xy_m}
+    observation, _ = env.reset(options=options)
+    while True:
+        observation, _, terminated, truncated, _ = env.step(agent.greedy_action(observation))
+        if terminated or truncated:
+            break
+    return GreedyEpisode(
+        env.export_plan(), env.episode_evaluation(), env.episode_scenario, terminated
+    )
+
+
+def greedy_plan(
+    agent, scenario: Scenario | None = None, scheme: str | None = None, *, users_xy_m=None
+) -> Plan:
+    """The greedy policy's episode as a plan (see `greedy_episode`); judge it with `evaluate`."""
+    return greedy_episode(agent, scenario, scheme, users_xy_m=users_xy_m).plan
