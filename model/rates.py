@@ -226,3 +226,43 @@ def eve_actual_sinr(scenario, eve_xy_m, tx_power_w, users_xy_m=None, *, noma=Tru
 def secrecy_rate_bps(rate_at_uav_bps, rate_at_eve_bps):
     """Worst-case secrecy rate R^sec_k = [R_{k,S} - R^ub_{k,E}]^+. eq. (ratesec) [bit/s]"""
     return np.maximum(rate_at_uav_bps - rate_at_eve_bps, 0.0)
+
+
+def least_secure_power_w(
+    sinr_at_uav, sinr_at_eve, tx_power_w, min_secrecy_rate_bps, bandwidth_hz, time_share=1.0
+):
+    """The least power that makes each user's secrecy rate reach R_min^sec, the others fixed.
+
+    eq. (ratesec) solved for p_k. The SIC orders at S and at E depend on the gains only, so with
+    every other user's power fixed both SINRs are linear in the user's own power: a p and b p,
+    with a = gamma_{k,S} / p_k and b = gamma^ub_{k,E} / p_k read off the SINRs at the current
+    power. Then R^sec_k(p) = B s log2((1 + a p) / (1 + b p)) >= R_min^sec exactly when
+    p (a - c b) >= c - 1, c = 2^(R_min^sec / (B s)): the least power is (c - 1) / (a - c b)
+    where a > c b, and no power is secure otherwise (inf).
+
+    Parameters
+    ----------
+    sinr_at_uav, sinr_at_eve : array_like
+        (..., K) the SINRs at the current powers (`uav_sinr`, `eve_worst_case_sinr`). [1]
+    tx_power_w : array_like
+        (..., K) the current powers; where zero the result is NaN (a silent user's SINRs say
+        nothing about its channel). [W]
+    min_secrecy_rate_bps : float
+        R_min^sec. [bit/s]
+    bandwidth_hz, time_share : float
+        B and the share s of the slot the user transmits in.
+
+    Returns
+    -------
+    numpy.ndarray
+        (..., K) the least secure power, inf where none is, NaN where the user is silent. [W]
+    """
+    power = np.asarray(tx_power_w, dtype=float)
+    sending = power > 0.0
+    safe_power = np.where(sending, power, 1.0)
+    per_w_at_uav = np.asarray(sinr_at_uav) / safe_power
+    per_w_at_eve = np.asarray(sinr_at_eve) / safe_power
+    ratio = math.exp(min_secrecy_rate_bps * math.log(2.0) / (bandwidth_hz * time_share))
+    margin = per_w_at_uav - ratio * per_w_at_eve
+    least = np.divide(ratio - 1.0, margin, out=np.full(margin.shape, np.inf), where=margin > 0.0)
+    return np.where(sending, least, np.nan)

@@ -149,12 +149,44 @@ class SlotOutcome(NamedTuple):
     uav_energy_overrun_j: np.ndarray  # (...,) energy used beyond E_S^max - E_S^min, eq. (ESN) [J]
 
 
+class SlotRates(NamedTuple):
+    """The rates of a slot's transmissions while the UAV serves. [bit/s]"""
+
+    sinr_at_uav: np.ndarray  # (..., K) eq. (SNRkS), or (tdmasc) with TDMA
+    sinr_at_eve: np.ndarray  # (..., K) the eavesdropper's worst case gamma^ub_{k,E}
+    at_uav_bps: np.ndarray  # (..., K) R_{k,S}
+    at_eve_bps: np.ndarray  # (..., K) R^ub_{k,E}
+    secrecy_bps: np.ndarray  # (..., K) R^sec_k, eq. (ratesec)
+
+
+def gains_to_uav(scenario, layout_: Layout, position_m):
+    """h_{k,S} from every user to the UAV at `position_m` (..., 3), eq. (ChannelGain). [1]"""
+    position = np.asarray(position_m, dtype=float)
+    horizontal = horizontal_distance_m(layout_.users_xy_m, position[..., None, :])
+    return ground_to_air_gain(horizontal, position[..., None, 2], scenario)
+
+
+def slot_rates(scenario, layout_: Layout, gain_to_uav, tx_power_w, *, scheme: str) -> SlotRates:
+    """Every user's rate at the UAV and at the eavesdropper, and its secrecy rate, for the
+    powers sent (zero for a silent or idle user) and the gains of `gains_to_uav`."""
+    s = scenario
+    noma = scheme == "noma"
+    share = time_share(scheme, s.num_users)
+    sinr_at_uav = uav_sinr(gain_to_uav, tx_power_w, s.noise_at_uav_w, noma=noma)
+    sinr_at_eve = eve_worst_case_sinr(
+        layout_.eve, tx_power_w, s.jammer_power_w, s.noise_at_eve_w, noma=noma
+    )
+    at_uav = rate_bps(sinr_at_uav, s.bandwidth_hz, share)
+    at_eve = rate_bps(sinr_at_eve, s.bandwidth_hz, share)
+    return SlotRates(sinr_at_uav, sinr_at_eve, at_uav, at_eve, secrecy_rate_bps(at_uav, at_eve))
+
+
 def _sum_users(values):
     """Sum over the users' axis; `np.add.reduce` skips the Python layer of `ndarray.sum`."""
     return np.add.reduce(values, axis=-1)
 
 
-def _above(value, limit: float):
+def excess_over(value, limit: float):
     """How far `value` exceeds `limit` (a "<=" constraint), zero within `FEASIBILITY_RTOL`."""
     over = value - limit
     return over * (over > FEASIBILITY_RTOL * abs(limit))
@@ -163,7 +195,7 @@ def _above(value, limit: float):
 def secrecy_shortfall_bps(secrecy_rate_bps, scenario):
     """How far a secrecy rate falls below R_min^sec, zero within `FEASIBILITY_RTOL`: a
     transmission with a positive shortfall breaks eq. (ratesec). [bit/s]"""
-    return _above(-secrecy_rate_bps, -scenario.min_secrecy_rate_bps)
+    return excess_over(-secrecy_rate_bps, -scenario.min_secrecy_rate_bps)
 
 
 def _outside(value, low: float, high: float):
@@ -223,19 +255,13 @@ def slot_flows(
     transmitting = power > 0.0
 
     # Rates at q_S(n): the UAV receives only while it serves.
-    horizontal = horizontal_distance_m(layout_.users_xy_m, position[..., None, :])
-    gain_to_uav = ground_to_air_gain(horizontal, position[..., None, 2], s)
-    at_uav = rate_bps(
-        uav_sinr(gain_to_uav, power, s.noise_at_uav_w, noma=noma), s.bandwidth_hz, share
-    )
+    gain_to_uav = gains_to_uav(s, layout_, position)
+    rates = slot_rates(s, layout_, gain_to_uav, power, scheme=scheme)
+    at_uav, at_eve = rates.at_uav_bps, rates.at_eve_bps
+    secrecy = rates.secrecy_bps
     if serving is not True:
         at_uav = at_uav * np.asarray(serving)[..., None]
-    at_eve = rate_bps(
-        eve_worst_case_sinr(layout_.eve, power, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
-        s.bandwidth_hz,
-        share,
-    )
-    secrecy = secrecy_rate_bps(at_uav, at_eve)
+        secrecy = secrecy_rate_bps(at_uav, at_eve)
 
     # Rule 2: only secure transmissions are credited.
     secrecy_shortfall = secrecy_shortfall_bps(secrecy, s) * transmitting
@@ -270,15 +296,15 @@ def slot_flows(
         # slot's own; the UAV's energy budget (ESN) is the state's, in `advance`.
         violations=SlotViolations(
             # eq. (eq:1a): v(n) above V_S^max [m/s]
-            speed=_above(speed, s.max_speed_mps) * serving,
+            speed=excess_over(speed, s.max_speed_mps) * serving,
             # eq. (eq:1d): z_S(n+1) outside [Z_min, Z_max] [m]
             altitude=_outside(next_position[..., 2], s.min_altitude_m, s.max_altitude_m) * serving,
             # eq. (eq:1b): d_min minus the distance to E's disk [m]
-            collision=_above(-disk_gap, -s.min_eve_distance_m) * serving,
+            collision=excess_over(-disk_gap, -s.min_eve_distance_m) * serving,
             # eq. (ratesec): R^sec_min minus R^sec_k of a transmission, per user [bit/s]
             secrecy=secrecy_shortfall,
             # eq. (Lkoff): sum_k f_Sk above F_S^max [Hz]
-            uav_cpu=_above(_sum_users(server_cpu), s.max_uav_cpu_hz),
+            uav_cpu=excess_over(_sum_users(server_cpu), s.max_uav_cpu_hz),
             # eq. (eq:1e): p_k outside [0, P_k^max] for an active user [W]
             power=_outside(planned_power, 0.0, s.max_tx_power_w) * active,
             # eq. (eq:1f): f_k outside [0, F_k^max] for an active user [Hz]
@@ -305,7 +331,7 @@ def advance(state: SlotState, flows: SlotFlows, next_position_m) -> SlotOutcome:
 
 def uav_energy_overrun_j(energy_left_j):
     """Energy used beyond the budget E_S^max - E_S^min, from the energy left; eq. (ESN). [J]"""
-    return _above(-energy_left_j, 0.0)
+    return excess_over(-energy_left_j, 0.0)
 
 
 def slot_transition(

@@ -1,8 +1,9 @@
 """The convex-optimisation baseline: SCA/BCD over transmit power, CPU frequency and trajectory.
 
-`optimize(scenario, scheme, settings)` starts from a feasible heuristic plan and improves it by
-block coordinate descent, each block a convex subproblem built once with cvxpy parameters (DPP)
-and re-solved by Clarabel; every candidate is judged by `model.evaluate`. See
+`optimize(scenario, scheme, settings)` starts from a feasible heuristic plan (or the caller's,
+`start=plan`) and improves it by block coordinate descent, each block a convex subproblem built
+once with cvxpy parameters (DPP) and re-solved by Clarabel; every candidate is judged by
+`model.evaluate`. See
 `solvers.sca.driver` for the loop, `solvers.sca.surrogates` for the bounds, and the README.
 """
 

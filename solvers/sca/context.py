@@ -171,7 +171,8 @@ class Iterate:
 
     Feasible iterates are trimmed to their last completion (trailing slots with no user active
     would only cost the UAV flight energy) and hold zeros where a user is idle, which the model
-    ignores anyway.
+    ignores anyway. The UAV serves in every slot unless the start's mission ends early; the
+    blocks then keep that tail's positions and silence (nothing sent there is received).
     """
 
     plan: Plan
@@ -181,6 +182,12 @@ class Iterate:
     @property
     def num_slots(self) -> int:
         return self.plan.num_slots
+
+    @property
+    def serving_slots(self) -> int:
+        """M, the slots the UAV serves: all N but for a start whose mission ends early (its
+        slots M .. N-1 a local-computing tail with the UAV gone, `model.transition`)."""
+        return int(np.count_nonzero(self.plan.uav_serving))
 
     @property
     def cost(self) -> float:

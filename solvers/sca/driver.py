@@ -17,6 +17,14 @@ add transmissions to the schedule (`solvers.sca.schedule`). Every candidate plan
 - the plan returned is the best one found, replaced only when the model's true cost falls: the
   true cost never increases over accepted iterations (`IterationRecord.best_cost`).
 
+A start with a non-serving tail (a mission that ends early, the users finishing by local
+computing with the UAV gone, see `model.transition`) is polished where the UAV serves: the
+trajectory block moves only q_S(1 .. M), M the serving slots (the tail's positions are judged by
+nothing and stay as given), the schedule adds no transmission in the tail (nothing sent there is
+received), and the power and CPU blocks work over every slot as before, so the tail's users may
+compute more slowly where that still finishes them in time. The mission never grows: no slot
+becomes serving, and the plan only shrinks as users finish earlier.
+
 The rounds stop after `max_iter`, or after `patience` rounds in a row that lower neither the
 merit nor the best true cost by `tol` (relative); the window grid moves between rounds, so a
 round without progress may be followed by one with. A subproblem that no solver attempt solves
@@ -35,6 +43,7 @@ from operator import attrgetter
 
 import numpy as np
 
+from model.plan import Plan
 from model.transition import check_scheme
 from solvers.sca.context import Context, Iterate, make_iterate, worst_violation
 from solvers.sca.cpu import build_cpu_problem, cpu_values
@@ -49,7 +58,7 @@ from solvers.sca.solve import (
     shared_subproblem,
     solve,
 )
-from solvers.sca.start import starting_plan
+from solvers.sca.start import given_start, starting_plan
 from solvers.sca.trajectory import build_trajectory_problem, trajectory_values
 from solvers.sca.window import Window, window_starts
 
@@ -86,6 +95,7 @@ class BlockSpec:
     build: Callable  # (window_slots, num_users) -> the DPP problem, built once
     values: Callable[..., dict]  # (context, iterate, window, params, ...) -> parameter values
     first_slot: int = 0  # the first slot the block moves: q_S(0) is fixed, so 1 for trajectory
+    serving_only: bool = False  # windows over the serving slots only (positions matter there)
     trust_region: bool = False  # a trust region and a ratio test, not backtracking
     share: Share | None = None  # conservative blocks: how the solution becomes a plan
 
@@ -127,14 +137,21 @@ BLOCKS: dict[str, BlockSpec] = {
             build=build_trajectory_problem,
             values=trajectory_values,
             first_slot=1,
+            serving_only=True,
             trust_region=True,
         ),
     )
 }
 
 
-def optimize(scenario, scheme: str = "noma", settings: SCASettings | None = None) -> SCAResult:
-    """Minimise the model's cost by SCA/BCD from a feasible heuristic plan.
+def optimize(
+    scenario,
+    scheme: str = "noma",
+    settings: SCASettings | None = None,
+    *,
+    start: Plan | None = None,
+) -> SCAResult:
+    """Minimise the model's cost by SCA/BCD from a feasible plan, a heuristic's or the caller's.
 
     Parameters
     ----------
@@ -142,6 +159,10 @@ def optimize(scenario, scheme: str = "noma", settings: SCASettings | None = None
     scheme : {"noma", "tdma"}
         The multiple access the plan is made for (one code path for both).
     settings : SCASettings, optional
+    start : Plan, optional
+        A feasible plan to polish (a learner's greedy plan, say) instead of the heuristics'
+        start; its mission may end early (a non-serving tail, see the module docstring). The
+        plan returned never costs more than it.
 
     Returns
     -------
@@ -151,13 +172,17 @@ def optimize(scenario, scheme: str = "noma", settings: SCASettings | None = None
     Raises
     ------
     NoFeasiblePlanError
-        When no feasible starting plan exists; the message names the user and the constraint.
+        When no feasible starting plan exists, the message naming the user and the constraint;
+        or when `start` is infeasible, the message naming each broken constraint with its slot
+        count and each user left with data.
+    PlanError
+        When `start` does not fit the scenario (its number of users or its q_S(0)).
     """
     started = time.perf_counter()
     check_scheme(scheme)
     settings = SCASettings() if settings is None else settings
     context = Context.build(scenario, scheme, settings)
-    start = starting_plan(context)
+    start = starting_plan(context) if start is None else given_start(context, start)
     run = _Run(context, make_iterate(context, start.plan))
     run.record(
         iteration=0,
@@ -205,9 +230,14 @@ def optimize(scenario, scheme: str = "noma", settings: SCASettings | None = None
                 f"cost by tol = {settings.tol:g}"
             )
             break
+    plan, evaluation = run.best.plan, run.best.evaluation
+    if evaluation.cost > start.evaluation.cost:
+        # Only where trimming the start to its last completion (`make_iterate`) changed the
+        # floating-point sum of its cost and nothing improved on it: the start as given wins.
+        plan, evaluation = start.plan, start.evaluation
     return SCAResult(
-        plan=run.best.plan,
-        evaluation=run.best.evaluation,
+        plan=plan,
+        evaluation=evaluation,
         scheme=scheme,
         start_method=start.method,
         start_cost=start.evaluation.cost,
@@ -313,12 +343,17 @@ class _Run:
     def sweep(self, iteration: int, spec: BlockSpec, offset: int) -> None:
         """Solve a block over every window of the plan, the grid shifted by `offset`."""
         size = self.settings.window_slots
-        # A block moves slots first_slot .. N - 1 + first_slot: the trajectory q_S(1 .. N).
+        # A block moves slots first_slot .. N - 1 + first_slot: the trajectory q_S(1 .. N), or
+        # q_S(1 .. M) where the UAV serves M < N slots (`serving_only`).
         first = spec.first_slot
         step = self.trajectory_step if spec.trust_region else self.convex_step
-        for start in window_starts(self.iterate.num_slots, size, offset):
+
+        def span() -> int:
+            return self.iterate.serving_slots if spec.serving_only else self.iterate.num_slots
+
+        for start in window_starts(span(), size, offset):
             start += first
-            if start >= self.iterate.num_slots + first:  # the plan has shrunk past it
+            if start >= span() + first:  # the plan has shrunk past it
                 continue
             window = Window(start, size, self.iterate.num_slots)
             step(iteration, spec, window)
@@ -407,7 +442,8 @@ class _Run:
             _progress_objective_at_iterate(context, iterate, window, built.params.progress, values)
             - report.objective
         )
-        rows = min(window.size, iterate.num_slots + 1 - window.start)  # q_S(start ..) up to N
+        # q_S(start ..) up to q_S(M), the end of the last serving slot (M = N as a rule).
+        rows = min(window.size, iterate.serving_slots + 1 - window.start)
         positions = iterate.plan.positions_m.copy()
         positions[window.start : window.start + rows] = (
             built.variables.positions.value[1 : rows + 1] * context.units.length_m

@@ -68,8 +68,8 @@ class SCAResult:
     plan: Plan
     evaluation: Evaluation  # model.evaluate of `plan`
     scheme: str
-    start_method: str  # the heuristic the optimiser started from
-    start_cost: float  # its true cost
+    start_method: str  # the heuristic the optimiser started from, or "given plan"
+    start_cost: float  # its true cost (model.evaluate of the start as given)
     iterations: int  # BCD rounds run
     stop_reason: str
     history: list[IterationRecord]

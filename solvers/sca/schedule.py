@@ -9,11 +9,11 @@ The schedule changes between solves in two ways:
 - it keeps its pairs when a trajectory step leaves some of them insecure: `restore_secrecy`
   raises each such power to the least secure one, where P_max allows;
 - it grows here (`add_transmissions`), once per round: for each user, every slot where it is
-  active but silent gets the least power that makes it secure (by bisection on the model's
-  rates), provided no other user of the slot loses rate (with NOMA: the user is decoded before
-  every other transmitting one, or nobody else transmits; with TDMA always) and the UAV's CPU
-  holds; the model then judges the whole plan, and the additions are kept only if it stays
-  feasible and the merit falls.
+  active but silent and the UAV serves gets the least power that makes it secure (by bisection
+  on the model's rates), provided no other user of the slot loses rate (with NOMA: the user is
+  decoded before every other transmitting one, or nobody else transmits; with TDMA always) and
+  the UAV's CPU holds; the model then judges the whole plan, and the additions are kept only if
+  it stays feasible and the merit falls.
 """
 
 from __future__ import annotations
@@ -102,7 +102,9 @@ def add_transmissions(context, iterate):
     floor = s.min_secrecy_rate_bps * (1.0 + FLOOR_MARGINS * context.settings.relative_margin)
     current, added = iterate, 0
     for user in range(s.num_users):
-        candidates = np.flatnonzero(current.active[:, user] & ~current.transmitting[:, user])
+        # Where the UAV serves: nothing sent after its mission ends is received.
+        silent = current.active[:, user] & ~current.transmitting[:, user]
+        candidates = np.flatnonzero(silent & current.plan.uav_serving)
         if candidates.size == 0:
             continue
         positions = current.plan.positions_m[candidates]

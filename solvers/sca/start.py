@@ -16,6 +16,11 @@ a small budget).
 
 Before either, `check_secrecy_reachable` rules out a user whose secrecy rate cannot reach
 R_min^sec anywhere (and whose task local computing cannot finish while the UAV flies).
+
+A caller's own plan (a learner's greedy plan, a plan file) replaces the heuristics:
+`given_start` checks that it fits the scenario and is feasible, and refuses it otherwise, naming
+the constraints it breaks and the data it leaves; the optimiser has no repair for an infeasible
+start (its every step must keep the model's constraints).
 """
 
 from __future__ import annotations
@@ -33,11 +38,15 @@ from model.rates import eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sin
 from model.transition import time_share
 from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
 
-__all__ = ["StartingPlan", "check_secrecy_reachable", "starting_plan"]
+__all__ = ["GIVEN_PLAN", "StartingPlan", "check_secrecy_reachable", "given_start", "starting_plan"]
+
+
+# The method name of a start the caller gives (`given_start`).
+GIVEN_PLAN = "given plan"
 
 
 class StartingPlan(NamedTuple):
-    method: str  # "fly-and-serve" or "shared-hover", with ", loitering" if it loiters
+    method: str  # "fly-and-serve" or "shared-hover", ", loitering" if it loiters; or GIVEN_PLAN
     plan: Plan
     evaluation: Evaluation
 
@@ -123,8 +132,40 @@ def _shortfall(candidate: StartingPlan) -> tuple[float, int]:
     return e.unfinished_bits, e.violation_slots
 
 
+def given_start(context, plan: Plan) -> StartingPlan:
+    """The caller's plan as the start, judged by the model; refused unless it is feasible.
+
+    Raises
+    ------
+    PlanError
+        If the plan does not fit the scenario (its K or its q_S(0)).
+    NoFeasiblePlanError
+        If the model finds it infeasible; the message names each broken constraint with its
+        slot count and each user left with data.
+    """
+    s = context.scenario
+    plan.check_fits(s)
+    evaluation = evaluate(s, plan, context.scheme)
+    if not evaluation.feasible:
+        raise NoFeasiblePlanError(
+            f"the start plan is infeasible ({evaluation.num_slots} slots, scheme "
+            f"{context.scheme}): it {_what_is_wrong(s, evaluation)}; SCA/BCD needs a feasible "
+            "start (every constraint kept, every task finished)"
+        )
+    return StartingPlan(GIVEN_PLAN, plan, evaluation)
+
+
 def _why_infeasible(scenario, candidate: StartingPlan) -> str:
     e = candidate.evaluation
+    return (
+        f"no feasible starting plan: the best heuristic ({candidate.method}, {e.num_slots} "
+        f"slots) {_what_is_wrong(scenario, e)}"
+    )
+
+
+def _what_is_wrong(scenario, e: Evaluation) -> str:
+    """What makes an evaluated plan infeasible: the users left with data, each broken
+    constraint with its slot count and worst violation, and the UAV energy used."""
     left = [
         f"user {user + 1} with {e.user_unfinished_bits[user]:.4g} bit unfinished"
         for user in np.flatnonzero(e.user_unfinished_bits > 0.0)
@@ -135,8 +176,7 @@ def _why_infeasible(scenario, candidate: StartingPlan) -> str:
         if report.slots
     ]
     return (
-        f"no feasible starting plan: the best heuristic ({candidate.method}, {e.num_slots} "
-        f"slots) leaves {', '.join(left) or 'no data unfinished'}"
+        f"leaves {', '.join(left) or 'no data unfinished'}"
         + (f"; {', '.join(broken)}" if broken else "")
         + f" (UAV energy {e.uav_energy_j:.6g} J of {scenario.uav_energy_budget_j:g} J)"
     )

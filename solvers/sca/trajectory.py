@@ -26,6 +26,10 @@ before it judges the step again.
 Positions are in units of V_max delta_t, the longest step, so the speed bound reads |step| <= 1.
 Slot s's rate depends on q_S(s) and its flight ends at q_S(s+1); a window moves q_S(s) ..
 q_S(s+W-1) for s >= 1 (q_S(0) is the scenario's) between the fixed q_S(s-1) and q_S(s+W).
+Where the UAV's mission ends early (slots M .. N-1 not serving), the positions after q_S(M) and
+the flights after slot M-1 are dead like those past the plan's end: unbounded, uncharged, and
+not written back by the driver; the subproblem sees them as the UAV staying at q_S(M), whatever
+the plan holds there.
 """
 
 from __future__ import annotations
@@ -60,7 +64,8 @@ __all__ = [
     "trajectory_values",
 ]
 
-# Speed bound of a segment past the plan's end, where the positions do not matter. [length unit]
+# Speed bound of a segment past the plan's end or the UAV's mission, where the positions do not
+# matter. [length unit]
 LOOSE_STEP = 1e3
 
 
@@ -205,13 +210,19 @@ def trajectory_values(
     margin = context.settings.relative_margin
     w = window.size
     plan_slots = iterate.num_slots
+    # Positions and flights are judged while the UAV serves: q_S(0 .. M) and slots 0 .. M-1
+    # (M = N unless the start's mission ends early; the tail's positions are then dead).
+    serving_slots = iterate.serving_slots
     start, stop = window.start, window.stop
     length = units.length_m
     positions_m = iterate.plan.positions_m  # (N+1, 3)
+    if serving_slots < plan_slots:  # the dead tail seen as the UAV staying at q_S(M)
+        positions_m = positions_m.copy()
+        positions_m[serving_slots + 1 :] = positions_m[serving_slots]
 
     # Rows j = 0 .. W-1 are q_S(start + j); those past q_S(N) are dead.
     moving_m = pad_rows(positions_m[start : min(start + w, plan_slots + 1)], w, edge=True)
-    position_live = start + np.arange(w) <= plan_slots
+    position_live = start + np.arange(w) <= serving_slots
     after_m = positions_m[min(start + w, plan_slots)]
     before_m = positions_m[start - 1]
 
@@ -238,7 +249,7 @@ def trajectory_values(
     # Segments j = 0 .. W: the flight of slot start - 1 + j, live if that slot is in the plan.
     all_positions = np.vstack([before_m[None, :], moving_m, after_m[None, :]])
     steps = np.diff(all_positions, axis=0) / length
-    segment_live = start - 1 + np.arange(w + 1) < plan_slots
+    segment_live = start - 1 + np.arange(w + 1) < serving_slots
     step_length = np.linalg.norm(steps, axis=1)
     speed_cap = np.where(segment_live, 1.0 - margin, LOOSE_STEP)
     induced0 = induced_slack_expansion(

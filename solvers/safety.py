@@ -1,0 +1,307 @@
+"""The safety layer: a slot's decision projected onto what problem P1 allows in that slot.
+
+A policy (or a heuristic) proposes where the UAV flies and each user's power and CPU frequency;
+the layer returns the nearest decision, in the sense below, that breaks no constraint of P1 in
+the slot, using the model's own rates and checks, so that the model then finds nothing to
+report. This is the safety layer of safe RL (Dalal et al. 2018, "Safe exploration in continuous
+action spaces"; shielding, Alshiekh et al. 2018), here exact because the model says in closed form
+what each slot allows. It belongs to the decision side (MODEL.md rule 10): the environment
+exports the decision the layer returned, and `evaluate` judges it like any other plan.
+
+In order:
+
+1. **Bounds**: powers into [0, P_max] and frequencies into [0, F_max]; a user with no data left
+   is idle (rule 1), so its power and frequency are set to zero.
+2. **Trajectory** (`safe_next_position`): the step is shortened to V_max delta_t (eq:1a) and the
+   end kept in the flight box (eq:1d); an end closer than d_min to the eavesdropper's disk
+   (eq:1b) is pushed out along the disk's normal to the nearest allowed point, or, where that
+   point is out of reach or out of the box, the step is shortened to the farthest allowed point
+   on it (q_S(n) itself is allowed, so one exists).
+3. **Secrecy** (`secure_powers`, eq. (ratesec)): the transmitting user furthest below R_min^sec
+   is raised to the least power that makes it secure (closed form,
+   `model.rates.least_secure_power_w`) if that power is within P_max and no other secure
+   transmitter loses its security by it; otherwise it is silenced. Repeated until every
+   transmission is secure.
+4. **UAV CPU** (eq. (Lkoff)): while the credited bits need more than F_S^max, the smallest
+   contributor is silenced and step 3 runs again.
+
+Why step 3 ends. A raise leaves every secure transmitter secure and makes one more secure, so
+the number of secure transmitters grows by one; a silencing removes a transmitter for good
+(the layer never turns a silent user on). So there are at most K silencings, and between two of
+them at most K raises: at most K (K + 1) + K passes (`max_secrecy_passes`). Step 4 adds at most K
+silencings, each followed by step 3.
+
+The layer never raises a power above P_max nor a frequency above F_max, never moves the UAV
+faster than V_max, and is idempotent: a decision it returned breaks nothing, so applying it again
+changes nothing.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from model.computing import local_bits, offloaded_bits, remaining_bits, uav_cpu_hz
+from model.geometry import distance_to_disk_m, speed_mps
+from model.rates import least_secure_power_w, sic_decoded_after
+from model.transition import (
+    Layout,
+    SlotFlows,
+    SlotRates,
+    SlotState,
+    excess_over,
+    gains_to_uav,
+    secrecy_shortfall_bps,
+    slot_flows,
+    slot_rates,
+    time_share,
+    uav_energy_overrun_j,
+)
+
+__all__ = [
+    "LocalTail",
+    "ShieldedDecision",
+    "local_tail",
+    "max_secrecy_passes",
+    "safe_next_position",
+    "secure_powers",
+    "shield_decision",
+]
+
+# Points tried along a step when it has to be shortened (step 2): the farthest allowed one is
+# kept, so the step loses at most 1/256 of its length to the grid.
+SHORTENING_POINTS = 257
+
+
+class ShieldedDecision(NamedTuple):
+    """A slot's decision after the safety layer, and what the layer changed."""
+
+    next_position_m: np.ndarray  # (3,) q_S(n+1) [m]
+    tx_power_w: np.ndarray  # (K,) p_k(n) [W]
+    cpu_hz: np.ndarray  # (K,) f_k(n) [Hz]
+    raised: np.ndarray  # (K,) bool: a transmitter whose power the layer raised to be secure
+    silenced: np.ndarray  # (K,) bool: a transmitter the layer silenced
+    moved: bool  # the layer changed the UAV's step
+
+
+def max_secrecy_passes(num_users: int) -> int:
+    """The passes `secure_powers` may need at most (see the module docstring)."""
+    return num_users * (num_users + 1) + num_users + 1
+
+
+def _allowed(scenario, position_m, next_position_m) -> np.ndarray:
+    """Whether each end breaks neither the speed bound, the box nor collision avoidance, by the
+    model's own checks (with its tolerance)."""
+    s = scenario
+    gap = distance_to_disk_m(next_position_m, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+    z = next_position_m[..., 2]
+    xy = next_position_m[..., :2]
+    return (
+        (excess_over(-gap, -s.min_eve_distance_m) == 0.0)
+        & (excess_over(speed_mps(position_m, next_position_m, s.slot_s), s.max_speed_mps) == 0.0)
+        & (z >= s.min_altitude_m)
+        & (z <= s.max_altitude_m)
+        & (xy >= 0.0).all(axis=-1)
+        & (xy <= np.asarray(s.area_m)).all(axis=-1)
+    )
+
+
+def safe_next_position(scenario, position_m, next_position_m) -> tuple[np.ndarray, bool]:
+    """The allowed end of the UAV's step nearest the proposed one (step 2 of the module
+    docstring), and whether it differs. `position_m` must itself be allowed. [m]"""
+    here = np.asarray(position_m, dtype=float)
+    proposed = np.asarray(next_position_m, dtype=float)
+    end = _allowed_end(scenario, here, proposed)
+    return end, not np.array_equal(end, proposed)
+
+
+def _allowed_end(scenario, here, proposed) -> np.ndarray:
+    s = scenario
+    step = proposed - here
+    longest = s.max_speed_mps * s.slot_s
+    length = float(np.sqrt(step @ step))
+    # Within the model's tolerance a step is left as it is, so that the layer is idempotent.
+    end = here + step * (longest / length) if excess_over(length, longest) > 0.0 else proposed
+    low = np.array([0.0, 0.0, s.min_altitude_m])
+    high = np.array([s.area_m[0], s.area_m[1], s.max_altitude_m])
+    # Into the box: q_S(n) is in it, so this never lengthens the step, and speed and box hold.
+    end = np.minimum(np.maximum(end, low), high)
+    gap = distance_to_disk_m(end, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+    if excess_over(-gap, -s.min_eve_distance_m) == 0.0:
+        return end
+    # Pushed out along the normal from the disk's nearest point (up where the end is on it).
+    centre = s.eve_centre
+    offset = end[:2] - centre
+    radial = float(np.sqrt(offset @ offset))
+    nearest = np.empty(3)
+    nearest[:2] = (
+        centre + offset * (s.eve_radius_m / radial) if radial > s.eve_radius_m else end[:2]
+    )
+    nearest[2] = s.eve_altitude_m
+    normal = end - nearest
+    norm = float(np.sqrt(normal @ normal))
+    normal = normal / norm if norm > 0.0 else np.array([0.0, 0.0, 1.0])
+    pushed = nearest + s.min_eve_distance_m * normal
+    if _allowed(s, here, pushed):
+        return pushed
+    # Shortened: the farthest allowed point of the step (t = 0, q_S(n), is allowed).
+    t = np.linspace(0.0, 1.0, SHORTENING_POINTS)[:, None]
+    candidates = here + t * (end - here)
+    allowed = np.flatnonzero(_allowed(s, here, candidates))
+    return candidates[allowed[-1] if allowed.size else 0]
+
+
+def secure_powers(
+    scenario, layout_: Layout, gain_to_uav, tx_power_w, *, scheme: str
+) -> tuple[np.ndarray, SlotRates]:
+    """Powers with every transmission secure (step 3 of the module docstring), and their rates.
+
+    A raise can cost another user its security only at S, where the raised user interferes with
+    the users decoded before it (NOMA); at E its power only adds interference. So the raise is
+    checked against the model's rates only where such a secure user exists.
+
+    Parameters
+    ----------
+    gain_to_uav : numpy.ndarray
+        (K,) h_{k,S} at q_S(n) (`model.transition.gains_to_uav`).
+    tx_power_w : numpy.ndarray
+        (K,) the proposed powers, within [0, P_max], zero for idle users. [W]
+    """
+    s = scenario
+    share = time_share(scheme, s.num_users)
+    # [l, k]: k is decoded after l at S, so k's power interferes with l's signal.
+    interferes = sic_decoded_after(gain_to_uav) if scheme == "noma" else None
+    power = np.array(tx_power_w, dtype=float)
+    for _ in range(max_secrecy_passes(s.num_users)):
+        rates = slot_rates(s, layout_, gain_to_uav, power, scheme=scheme)
+        sending = power > 0.0
+        shortfall = secrecy_shortfall_bps(rates.secrecy_bps, s) * sending
+        if not shortfall.any():
+            return power, rates
+        user = int(np.argmax(shortfall))
+        least = least_secure_power_w(
+            rates.sinr_at_uav, rates.sinr_at_eve, power, s.min_secrecy_rate_bps,
+            s.bandwidth_hz, share,
+        )[user]  # fmt: skip
+        if least <= s.max_tx_power_w:
+            trial = power.copy()
+            trial[user] = least
+            exposed = sending & (shortfall == 0.0)
+            if interferes is not None:
+                exposed &= interferes[:, user]
+            if not exposed.any():
+                power = trial
+                continue
+            trial_rates = slot_rates(s, layout_, gain_to_uav, trial, scheme=scheme)
+            if (secrecy_shortfall_bps(trial_rates.secrecy_bps[exposed], s) == 0.0).all():
+                power = trial
+                continue
+        power[user] = 0.0
+    raise AssertionError("secure_powers: no fixed point within the proven number of passes")
+
+
+def shield_decision(
+    scenario,
+    layout_: Layout,
+    position_m,
+    remaining_bits,
+    next_position_m,
+    tx_power_w,
+    cpu_hz,
+    *,
+    scheme: str,
+) -> ShieldedDecision:
+    """The safety layer for one slot (every step of the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    layout_ : Layout
+        The users' positions and the eavesdropper's bounds (`model.transition.layout`).
+    position_m : array_like
+        (3,) q_S(n), allowed itself. [m]
+    remaining_bits : array_like
+        (K,) L_k(n): who holds data. [bit]
+    next_position_m, tx_power_w, cpu_hz : array_like
+        The proposed q_S(n+1) (3,) [m], p_k(n) (K,) [W] and f_k(n) (K,) [Hz].
+    scheme : {"noma", "tdma"}
+    """
+    s = scenario
+    active = np.asarray(remaining_bits) > 0.0
+    proposed_power = np.clip(np.asarray(tx_power_w, dtype=float), 0.0, s.max_tx_power_w) * active
+    cpu = np.clip(np.asarray(cpu_hz, dtype=float), 0.0, s.max_user_cpu_hz) * active
+    position = np.asarray(position_m, dtype=float)
+    next_position, moved = safe_next_position(s, position, next_position_m)
+
+    gain_to_uav = gains_to_uav(s, layout_, position)
+    power = proposed_power
+    for _ in range(s.num_users + 1):
+        power, rates = secure_powers(s, layout_, gain_to_uav, power, scheme=scheme)
+        credited_bits = offloaded_bits(rates.secrecy_bps * (power > 0.0), s.slot_s)
+        server_cpu = uav_cpu_hz(credited_bits, s.slot_s, s.uav_cycles_per_bit)
+        if excess_over(np.add.reduce(server_cpu), s.max_uav_cpu_hz) == 0.0:
+            break
+        sending = np.flatnonzero(power)
+        power[sending[int(np.argmin(server_cpu[sending]))]] = 0.0
+    sent = proposed_power > 0.0
+    return ShieldedDecision(
+        next_position_m=next_position,
+        tx_power_w=power,
+        cpu_hz=cpu,
+        raised=sent & (power > proposed_power),
+        silenced=sent & (power == 0.0),
+        moved=moved,
+    )
+
+
+class LocalTail(NamedTuple):
+    """The slots after the UAV's mission ended, each with a leading slot axis of length M."""
+
+    next_position_m: np.ndarray  # (M, 3) the UAV stays where its mission ended [m]
+    tx_power_w: np.ndarray  # (M, K) zeros: nobody offloads without a server
+    cpu_hz: np.ndarray  # (M, K) F_max for a user with data, else 0 [Hz]
+    flows: SlotFlows  # the model's flows of the M slots
+    remaining_bits: np.ndarray  # (M, K) L_k at the end of each slot [bit]
+    uav_energy_left_j: np.ndarray  # (M,) unchanged: the UAV uses nothing once it has left [J]
+    uav_energy_overrun_j: np.ndarray  # (M,) [J]
+
+    @property
+    def num_slots(self) -> int:
+        return self.tx_power_w.shape[0]
+
+
+def local_tail(scenario, layout_: Layout, state: SlotState, *, scheme: str) -> LocalTail:
+    """The slots after the UAV's mission ends at `state`: every user with data computes locally
+    at F_max until its task is done (MODEL.md rule 9). No slots if no data is left.
+
+    The UAV no longer serves (`uav_serving` False), so it uses no energy and receives nothing.
+    Who holds data in each slot follows from eq. (user data remain) with the local bits of F_max
+    alone; the slots are then one vectorised `slot_flows` call, which gives slot for slot the
+    numbers of `slot_transition` (as `evaluate` does), so a plan ending with these slots is
+    judged exactly as it was played.
+    """
+    s = scenario
+    per_slot = local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
+    left = np.asarray(state.remaining_bits, dtype=float)
+    remaining = [left]
+    while left.any():
+        left = remaining_bits(left, per_slot * (left > 0.0), 0.0)
+        remaining.append(left)
+    carried = np.array(remaining)  # (M + 1, K)
+    active = carried[:-1] > 0.0
+    m = active.shape[0]
+    positions = np.broadcast_to(state.position_m, (m, 3)).copy()
+    silent = np.zeros(active.shape)
+    cpu = np.where(active, s.max_user_cpu_hz, 0.0)
+    flows = slot_flows(s, layout_, positions, positions, silent, cpu, False, active, scheme=scheme)
+    energy_left = np.full(m, state.uav_energy_left_j)
+    return LocalTail(
+        next_position_m=positions,
+        tx_power_w=silent,
+        cpu_hz=cpu,
+        flows=flows,
+        remaining_bits=carried[1:],
+        uav_energy_left_j=energy_left,
+        uav_energy_overrun_j=uav_energy_overrun_j(energy_left),
+    )
