@@ -17,7 +17,7 @@ import torch
 from torch.nn.functional import mse_loss
 
 from drl.buffer import ReplayBatch
-from drl.env import DEFAULT_MAX_SLOTS, SILENCE_THRESHOLD
+from drl.env import DEFAULT_MAX_SLOTS, SHIELDS, SILENCE_THRESHOLD
 from drl.networks import (
     BACKWARDS,
     Critic,
@@ -29,7 +29,9 @@ from drl.networks import (
     start_worker_threads_flushing_denormals,
 )
 
-__all__ = ["DDPGAgent", "DDPGConfig", "noise_scale"]
+__all__ = ["REPLAY_ACTIONS", "DDPGAgent", "DDPGConfig", "noise_scale"]
+
+REPLAY_ACTIONS = ("proposed", "executed")
 
 
 # --- configuration ----------------------------------------------------------------------------
@@ -78,6 +80,16 @@ class DDPGConfig:
     """Seed of the networks' initialisation, the noise, the replay sampling and the layouts."""
     device: str = "cpu"
     """Torch device of the networks and the replay buffer ("cpu" or "cuda")."""
+    shield: str = "safe"
+    """The environment's safety layer (`drl.env.UavMecEnv`): "safe", every slot projected onto
+    what P1 allows and a mission that ends with the users finishing locally; "none", the
+    paper's unshielded environment."""
+    replay_action: str = "proposed"
+    """What the replay buffer stores as a(n) under the layer: "proposed", the actor's action
+    (the layer is then part of the environment the critic learns), or "executed", the action
+    the layer played (see the README's "Learning under the layer")."""
+    intervention_penalty: float = 0.0
+    """Reward charged per change the layer makes (a user raised or silenced, a step moved)."""
     backward: str = "manual"
     """Who forms the networks' gradients: "manual", their hand-written backward pass (faster),
     or "autograd", the reference (see `drl.networks`); the same to float rounding."""
@@ -91,6 +103,16 @@ class DDPGConfig:
             raise ValueError(f"DDPGConfig: tau = {self.tau!r} must be in (0, 1], gamma in [0, 1]")
         if self.batch_size > self.buffer_size:
             raise ValueError("DDPGConfig.batch_size must not exceed buffer_size")
+        if self.shield not in SHIELDS:
+            raise ValueError(f"DDPGConfig.shield = {self.shield!r}; allowed: {SHIELDS}")
+        if self.replay_action not in REPLAY_ACTIONS:
+            raise ValueError(
+                f"DDPGConfig.replay_action = {self.replay_action!r}; allowed: {REPLAY_ACTIONS}"
+            )
+        if not self.intervention_penalty >= 0.0:
+            raise ValueError(
+                f"DDPGConfig.intervention_penalty = {self.intervention_penalty!r}; allowed: >= 0"
+            )
         if self.backward not in BACKWARDS:
             raise ValueError(f"DDPGConfig.backward = {self.backward!r}; allowed: {BACKWARDS}")
         object.__setattr__(self, "hidden_sizes", tuple(int(n) for n in self.hidden_sizes))
@@ -109,7 +131,8 @@ class DDPGConfig:
         unknown = sorted(set(values) - known)
         if unknown:
             raise ValueError(f"unknown DDPGConfig field(s): {', '.join(unknown)}")
-        return cls(**values)
+        # A run saved before the safety layer existed trained without it.
+        return cls(**{"shield": "none", **values})
 
 
 def noise_scale(config: DDPGConfig, episode: int) -> float:

@@ -34,10 +34,12 @@ from model.transition import (
     slot_transition,
     time_share,
 )
+from solvers.safety import LocalTail, local_tail, shield_decision
 
 __all__ = [
     "DEFAULT_MAX_SLOTS",
     "ENV_ID",
+    "SHIELDS",
     "SILENCE_THRESHOLD",
     "ActionLayout",
     "ObservationLayout",
@@ -47,6 +49,10 @@ __all__ = [
 ]
 
 ENV_ID = "uavmec/UavMec-v0"
+
+# "safe": the safety layer of `solvers.safety` between the action and the model, and a mission
+# that ends with the users finishing locally; "none": the paper's environment, unshielded.
+SHIELDS = ("safe", "none")
 
 # The time limit of an episode. The energy budget lasts at most ~318 slots (20 kJ at the most
 # economical 126 W), so at the defaults an episode ends by termination; the limit is a safety net
@@ -233,8 +239,16 @@ class UavMecEnv(gym.Env):
         random_layout: bool = False,
         max_slots: int = DEFAULT_MAX_SLOTS,
         silence_threshold: float = SILENCE_THRESHOLD,
+        shield: str = "safe",
+        intervention_penalty: float = 0.0,
         render_mode: str | None = None,
     ) -> None:
+        if shield not in SHIELDS:
+            raise ValueError(f"shield = {shield!r}; allowed: {', '.join(SHIELDS)}")
+        if not (math.isfinite(intervention_penalty) and intervention_penalty >= 0.0):
+            raise ValueError(
+                f"intervention_penalty = {intervention_penalty!r}; allowed: a number >= 0"
+            )
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}: this environment does not render")
         if max_slots < 1:
@@ -246,6 +260,8 @@ class UavMecEnv(gym.Env):
         self.random_layout = bool(random_layout)
         self.max_slots = int(max_slots)
         self.silence_threshold = float(silence_threshold)
+        self.shield = shield
+        self.intervention_penalty = float(intervention_penalty)
         self.render_mode = render_mode
 
         s = self.scenario
@@ -300,12 +316,15 @@ class UavMecEnv(gym.Env):
         return self._observation(self._state, np.zeros(k)), {}
 
     def step(self, action):
-        """Play one slot: scale the action, call the model's transition, score the slot."""
+        """Play one slot: scale the action, (shield it,) call the model's transition, score it."""
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         s = self.episode_scenario
         slices = self.action_layout
-        a = np.clip(np.asarray(action, dtype=float), 0.0, 1.0)
+        a = np.asarray(action, dtype=float)
+        if not np.isfinite(a).all():
+            raise ValueError(f"action = {a!r} has non-finite entries; allowed: numbers in [0, 1]")
+        a = np.clip(a, 0.0, 1.0)
         speed, polar, azimuth = a[slices.motion] * self._motion_scale
         power_action = a[slices.power]
         tx_power_w = np.where(
@@ -318,6 +337,10 @@ class UavMecEnv(gym.Env):
         next_position = np.clip(heading, self._box_low, self._box_high)
         clipped_altitude = bool(heading[2] != next_position[2])
         clipped_area = bool(heading[0] != next_position[0] or heading[1] != next_position[1])
+        if self.shield == "safe":
+            return self._shielded_step(
+                a, next_position, tx_power_w, cpu_hz, clipped_altitude, clipped_area
+            )
 
         outcome = slot_transition(
             s, self._layout, state, next_position, tx_power_w, cpu_hz, scheme=self.scheme
@@ -358,6 +381,95 @@ class UavMecEnv(gym.Env):
         observation = self._observation(outcome.state, flows.secrecy_rate_bps)
         return observation, reward, terminated, truncated, info
 
+    def _shielded_step(self, action, next_position, tx_power_w, cpu_hz, clipped_altitude,
+                       clipped_area):  # fmt: skip
+        """The step of `shield="safe"`: the safety layer between the action and the model, and
+        a mission that ends with the users finishing locally (see the class docstring)."""
+        s = self.episode_scenario
+        state = self._state
+        decision = shield_decision(
+            s, self._layout, state.position_m, state.remaining_bits, next_position, tx_power_w,
+            cpu_hz, scheme=self.scheme,
+        )  # fmt: skip
+        outcome = slot_transition(
+            s, self._layout, state, decision.next_position_m, decision.tx_power_w,
+            decision.cpu_hz, scheme=self.scheme,
+        )  # fmt: skip
+        overspends = bool(outcome.uav_energy_overrun_j > 0.0)
+        if overspends:
+            # The slot would overspend the UAV's budget: the mission ends before it.
+            flows, reward_offload, cost, served = None, 0.0, 0.0, 0
+        else:
+            flows = outcome.flows
+            self._state = outcome.state
+            self._episode.add(decision.next_position_m, decision.tx_power_w, decision.cpu_hz,
+                              outcome)  # fmt: skip
+            reward_offload = s.offload_reward_per_bit * float(np.add.reduce(flows.offloaded_bits))
+            cost = float(flows.cost)
+            served = 1
+        self._slot += 1
+        data_left = bool(self._state.remaining_bits.any())
+        mission_over = data_left and (
+            overspends or self._state.uav_energy_left_j <= 0.0 or self._slot >= self.max_slots
+        )
+        tail_cost, tail_slots = 0.0, 0
+        if mission_over:
+            tail = local_tail(s, self._layout, self._state, scheme=self.scheme)
+            self._episode.add_tail(tail)
+            tail_cost, tail_slots = math.fsum(tail.flows.cost), tail.num_slots
+            self._state = self._state._replace(remaining_bits=tail.remaining_bits[-1])
+        terminated = not data_left or mission_over
+
+        interventions = int(decision.raised.sum() + decision.silenced.sum() + decision.moved)
+        penalty_intervention = self.intervention_penalty * interventions
+        reward = reward_offload - cost - tail_cost - penalty_intervention
+        info = {
+            "slot": self._slot - 1,
+            "reward_offload": reward_offload,
+            "penalty_intervention": penalty_intervention,
+            "cost": cost,
+            "tail_cost": tail_cost,
+            "tail_slots": tail_slots,
+            "uav_serving": served,
+            "shield_raised": int(decision.raised.sum()),
+            "shield_silenced": int(decision.silenced.sum()),
+            "shield_moved": decision.moved,
+            "executed_action": self._action_of(state.position_m, decision, action),
+            **(
+                _violation_flags(flows.violations, outcome.uav_energy_overrun_j)
+                if flows is not None
+                else dict.fromkeys(_FLAG_KEYS, False)
+            ),
+            "clipped_altitude": clipped_altitude,
+            "clipped_area": clipped_area,
+        }
+        secrecy = flows.secrecy_rate_bps if flows is not None else np.zeros(s.num_users)
+        observation = self._observation(self._state, secrecy)
+        return observation, reward, terminated, False, info
+
+    def _action_of(self, position_m, decision, proposed) -> np.ndarray:
+        """The action in [0, 1] that plays `decision` (the layer's output) from `position_m`:
+        the inverse of the action scaling, the proposed angles kept for a step of length 0."""
+        slices = self.action_layout
+        executed = np.array(proposed, dtype=np.float32)
+        step = decision.next_position_m - position_m
+        length = float(np.sqrt(step @ step))
+        if length > 0.0:
+            polar = math.acos(max(-1.0, min(1.0, step[2] / length)))
+            azimuth = math.atan2(step[1], step[0]) % (2.0 * math.pi)
+            executed[slices.motion] = (
+                np.array([length / self.episode_scenario.slot_s, polar, azimuth])
+                / self._motion_scale
+            )
+        else:
+            executed[slices.motion][0] = 0.0
+        # Rounded up to float32: a power raised to exactly the least secure one stays secure.
+        power = (decision.tx_power_w / self._power_scale).astype(np.float32)
+        short = power.astype(float) * self._power_scale < decision.tx_power_w
+        executed[slices.power] = np.where(short, np.nextafter(power, np.float32(2.0)), power)
+        executed[slices.cpu] = decision.cpu_hz / self._cpu_scale
+        return np.clip(executed, 0.0, 1.0, out=executed)
+
     # --- the episode as a plan ----------------------------------------------------------------
     def export_plan(self) -> Plan:
         """The slots played since the last reset as a plan (judge it on `episode_scenario`)."""
@@ -366,6 +478,7 @@ class UavMecEnv(gym.Env):
             positions_m=np.array(episode.positions_m),
             tx_power_w=np.array(episode.tx_power_w),
             cpu_hz=np.array(episode.cpu_hz),
+            uav_serving=np.array(episode.uav_serving),
         )
 
     def episode_evaluation(self) -> Evaluation:
@@ -415,6 +528,7 @@ class _EpisodeRecord:
         self.remaining_bits = [start.remaining_bits.copy()]
         self.uav_energy_left_j = [start.uav_energy_left_j]
         self.uav_energy_overrun_j: list = []
+        self.uav_serving: list[bool] = []
 
     def add(self, next_position_m, tx_power_w, cpu_hz, outcome) -> None:
         self.positions_m.append(next_position_m)
@@ -424,6 +538,26 @@ class _EpisodeRecord:
         self.remaining_bits.append(outcome.state.remaining_bits)
         self.uav_energy_left_j.append(outcome.state.uav_energy_left_j)
         self.uav_energy_overrun_j.append(outcome.uav_energy_overrun_j)
+        self.uav_serving.append(True)
+
+    def add_tail(self, tail: LocalTail) -> None:
+        """The slots after the mission's end, one by one as if played."""
+        for slot in range(tail.num_slots):
+            self.positions_m.append(tail.next_position_m[slot])
+            self.tx_power_w.append(tail.tx_power_w[slot])
+            self.cpu_hz.append(tail.cpu_hz[slot])
+            self.flows.append(_slot_of(tail.flows, slot))
+            self.remaining_bits.append(tail.remaining_bits[slot])
+            self.uav_energy_left_j.append(tail.uav_energy_left_j[slot])
+            self.uav_energy_overrun_j.append(tail.uav_energy_overrun_j[slot])
+            self.uav_serving.append(False)
+
+
+def _slot_of(flows: SlotFlows, slot: int) -> SlotFlows:
+    """One slot of flows with a leading slot axis."""
+    return SlotFlows(
+        *(field[slot] for field in flows[:-1]), SlotViolations(*(v[slot] for v in flows[-1]))
+    )
 
 
 # Per constraint of the registry, in its order: the info key, where the slot's amount is in
@@ -437,6 +571,9 @@ _FLAG_PLAN = tuple(
     )
     for c in CONSTRAINTS
 )
+
+
+_FLAG_KEYS = tuple(key for key, _, _ in _FLAG_PLAN)
 
 
 def _violation_flags(violations: SlotViolations, uav_energy_overrun_j) -> dict[str, bool]:

@@ -74,6 +74,10 @@ class TrainingDivergedError(RuntimeError):
     """A loss or a return became NaN or infinite; the run stopped, its last checkpoint kept."""
 
 
+# What the safety layer changed in an episode (0 without it), summed from the steps' info:
+# users raised, users silenced, steps moved, and the slots of the local tail.
+SHIELD_COUNTS = ("shield_raised", "shield_silenced", "shield_moved", "tail_slots")
+
 # What `evaluate` reports about an episode, as both logs write it.
 _FIGURE_COLUMNS = (
     "cost",
@@ -90,6 +94,7 @@ LOG_COLUMNS = (
     *_FIGURE_COLUMNS,
     "clipped_altitude",
     "clipped_area",
+    *SHIELD_COUNTS,
     "noise_scale",
     "critic_loss",
     "actor_loss",
@@ -132,8 +137,9 @@ class CsvLog:
             writer.writerows(self.rows)
 
 
-def _figures(evaluation: Evaluation, terminated: bool) -> dict:
-    """The `_FIGURE_COLUMNS` of an episode; floats written so that they read back exactly."""
+def _figures(evaluation: Evaluation, terminated: bool, steps: int) -> dict:
+    """The `_FIGURE_COLUMNS` of an episode of `steps` environment steps; floats written so that
+    they read back exactly. (The plan can be longer: a local tail is played in one step.)"""
     if evaluation.unfinished_bits == 0.0:
         end = "done"  # every task finished
     elif terminated:
@@ -148,7 +154,7 @@ def _figures(evaluation: Evaluation, terminated: bool) -> dict:
     }
     for kind, report in evaluation.violations.items():
         figures[f"violations_{kind}"] = report.slots
-    figures.update(steps=evaluation.num_slots, end=end)
+    figures.update(steps=steps, end=end)
     return figures
 
 
@@ -246,6 +252,8 @@ def train(
         random_layout=config.random_layout,
         max_slots=config.max_slots,
         silence_threshold=config.silence_threshold,
+        shield=config.shield,
+        intervention_penalty=config.intervention_penalty,
     )
     # Every random stream comes from the seed: torch's for the networks' initialisation, and
     # one numpy generator each for the noise, the replay sampling and the environment.
@@ -307,7 +315,10 @@ def train(
         # On its own environment and the scenario's layout: no random stream is touched.
         greedy = greedy_episode(agent, scenario, scheme)
         greedy_log.append(
-            {"episode": episodes_done, **_figures(greedy.evaluation, greedy.terminated)}
+            {
+                "episode": episodes_done,
+                **_figures(greedy.evaluation, greedy.terminated, greedy.steps),
+            }
         )
 
     bar = tqdm(
@@ -321,18 +332,27 @@ def train(
     recent_costs: deque[float] = deque(maxlen=10)
     started = time.perf_counter() - wall_time_s
     zero = torch.zeros((), device=agent.device)
+    replay_executed = config.shield == "safe" and config.replay_action == "executed"
     for episode in range(episodes_done, config.episodes):
         noise_std = noise_scale(config, episode)
         observation, _ = env.reset()
         episode_return = 0.0
         clipped_altitude = clipped_area = 0
+        shield_counts = dict.fromkeys(SHIELD_COUNTS, 0)
+        episode_steps = 0
+        diverged = False
         critic_loss_sum, actor_loss_sum, updates = zero.clone(), zero.clone(), 0
         while True:
             # Collect: a(n) = mu(s(n)) + N_n, clipped to [0, 1], played for one slot.
             action = agent.explore(observation, noise_std, noise_rng)
+            if not np.isfinite(action).all():
+                diverged = True  # the networks hold NaN: stop the episode, report below
+                break
             next_observation, reward, terminated, truncated, info = env.step(action)
-            # Store (s(n), a(n), r(n), s(n+1)); a time limit is not a terminal state.
-            buffer.add(observation, action, reward, next_observation, terminated)
+            # Store (s(n), a(n), r(n), s(n+1)); a time limit is not a terminal state. Under the
+            # safety layer a(n) is the proposed action or the one the layer played.
+            stored = info["executed_action"] if replay_executed else action
+            buffer.add(observation, stored, reward, next_observation, terminated)
             # Update the critic, the actor and the targets on a random mini-batch.
             if len(buffer) >= config.learning_starts:
                 critic_loss, actor_loss = agent.update(buffer.sample(config.batch_size))
@@ -340,8 +360,11 @@ def train(
                 actor_loss_sum += actor_loss
                 updates += 1
             episode_return += reward
+            episode_steps += 1
             clipped_altitude += info["clipped_altitude"]
             clipped_area += info["clipped_area"]
+            for key in SHIELD_COUNTS:
+                shield_counts[key] += info.get(key, 0)
             observation = next_observation
             if terminated or truncated:
                 break
@@ -350,7 +373,8 @@ def train(
         critic_loss_mean, actor_loss_mean = (
             torch.stack([critic_loss_sum, actor_loss_sum]) / max(updates, 1)
         ).tolist()
-        if not all(map(math.isfinite, (critic_loss_mean, actor_loss_mean, episode_return))):
+        finite = (critic_loss_mean, actor_loss_mean, episode_return)
+        if diverged or not all(map(math.isfinite, finite)):
             kept = (
                 f"{checkpoint_path} keeps episode {episodes_done}"
                 if checkpoint_path.exists()
@@ -365,14 +389,15 @@ def train(
         # Log the episode as `evaluate` judges its plan.
         evaluation = env.episode_evaluation()
         episodes_done = episode + 1
-        steps += evaluation.num_slots
+        steps += episode_steps
         wall_time_s = time.perf_counter() - started
         row = {
             "episode": episodes_done,
             "return": repr(episode_return),
-            **_figures(evaluation, terminated),
+            **_figures(evaluation, terminated, episode_steps),
             "clipped_altitude": clipped_altitude,
             "clipped_area": clipped_area,
+            **shield_counts,
             "noise_scale": repr(noise_std),
             "critic_loss": repr(critic_loss_mean) if updates else "",
             "actor_loss": repr(actor_loss_mean) if updates else "",
@@ -505,6 +530,7 @@ class GreedyEpisode(NamedTuple):
     evaluation: Evaluation  # equal to `evaluate(scenario, plan, scheme)`
     scenario: Scenario
     terminated: bool  # False where the episode was truncated at max_slots
+    steps: int  # environment steps played
 
 
 def greedy_episode(
@@ -543,15 +569,19 @@ def greedy_episode(
         scheme,
         max_slots=config.max_slots,
         silence_threshold=config.silence_threshold,
+        shield=config.shield,
+        intervention_penalty=config.intervention_penalty,
     )
     options = None if users_xy_m is None else {"users_xy_m": users_xy_m}
     observation, _ = env.reset(options=options)
+    steps = 0
     while True:
         observation, _, terminated, truncated, _ = env.step(agent.greedy_action(observation))
+        steps += 1
         if terminated or truncated:
             break
     return GreedyEpisode(
-        env.export_plan(), env.episode_evaluation(), env.episode_scenario, terminated
+        env.export_plan(), env.episode_evaluation(), env.episode_scenario, terminated, steps
     )
 
 

@@ -228,6 +228,11 @@ def shield_decision(
     scheme : {"noma", "tdma"}
     """
     s = scenario
+    for name, value in (
+        ("next_position_m", next_position_m), ("tx_power_w", tx_power_w), ("cpu_hz", cpu_hz)
+    ):  # fmt: skip
+        if not np.isfinite(value).all():
+            raise ValueError(f"shield_decision: {name} = {value!r} has non-finite entries")
     active = np.asarray(remaining_bits) > 0.0
     proposed_power = np.clip(np.asarray(tx_power_w, dtype=float), 0.0, s.max_tx_power_w) * active
     cpu = np.clip(np.asarray(cpu_hz, dtype=float), 0.0, s.max_user_cpu_hz) * active

@@ -148,7 +148,7 @@ def test_peak_secrecy_rate_of_tdma_is_the_time_share_of_nomas(scenario):
 
 # --- the action -----------------------------------------------------------------------------
 def test_action_is_scaled_as_the_paper(scenario):
-    env = UavMecEnv(scenario)
+    env = UavMecEnv(scenario, shield="none")
     env.reset()
     a = action(env, speed=0.25, polar=0.5, azimuth=0.125, power=0.3, cpu=0.8)
     env.step(a)
@@ -160,7 +160,7 @@ def test_action_is_scaled_as_the_paper(scenario):
 
 
 def test_a_small_power_action_is_silence(scenario):
-    env = UavMecEnv(scenario)
+    env = UavMecEnv(scenario, shield="none")
     env.reset()
     powers = np.array([0.0, 0.5 * SILENCE_THRESHOLD, SILENCE_THRESHOLD, 0.6, 1.0])
     env.step(action(env, power=powers))
@@ -201,7 +201,7 @@ def test_altitude_and_area_are_kept_by_projection_and_counted(scenario):
 
 # --- the reward -----------------------------------------------------------------------------
 def test_reward_is_offload_reward_minus_penalties_minus_cost(scenario):
-    env = UavMecEnv(scenario)
+    env = UavMecEnv(scenario, shield="none")
     env.reset()
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -241,7 +241,7 @@ def test_collision_costs_kappa_ac(scenario):
     # A start 21 m from the disk; 2.5 m towards it breaks d_min = 20 m.
     edge_x = scenario.eve_centre[0] - scenario.eve_radius_m - 21.0
     near = dataclasses.replace(scenario, uav_start_m=(edge_x, scenario.eve_centre[1], 100.0))
-    env = UavMecEnv(near)
+    env = UavMecEnv(near, shield="none")
     env.reset()
     _, _, _, _, info = env.step(action(env, speed=0.25, polar=0.5, azimuth=0.0, power=0.0))
     end = env.export_plan().positions_m[1]
@@ -251,7 +251,7 @@ def test_collision_costs_kappa_ac(scenario):
 
 def test_exceeding_the_uav_cpu_costs_kappa_rc(scenario):
     weak_server = dataclasses.replace(scenario, max_uav_cpu_hz=1e6)
-    env = UavMecEnv(weak_server)
+    env = UavMecEnv(weak_server, shield="none")
     env.reset()
     _, _, _, _, info = env.step(action(env, power=1.0))
     assert info["violates_uav_cpu"] and info["penalty_uav_cpu"] == 10.0
@@ -260,7 +260,7 @@ def test_exceeding_the_uav_cpu_costs_kappa_rc(scenario):
 # --- episode end ----------------------------------------------------------------------------
 def test_terminates_when_all_data_is_done(scenario):
     small = dataclasses.replace(scenario, task_bits=1e4)  # local computing at F_max: 5e4 bit
-    env = UavMecEnv(small)
+    env = UavMecEnv(small, shield="none")
     env.reset()
     _, _, terminated, truncated, info = env.step(action(env, power=0.0, cpu=1.0))
     assert terminated and not truncated and info["penalty_unfinished"] == 0.0
@@ -269,7 +269,7 @@ def test_terminates_when_all_data_is_done(scenario):
 
 def test_terminates_when_the_energy_is_spent_with_the_unfinished_penalty(scenario):
     short = dataclasses.replace(scenario, uav_energy_budget_j=300.0)  # ~3.5 slots of hover
-    env = UavMecEnv(short)
+    env = UavMecEnv(short, shield="none")
     infos = play(env, [action(env, speed=0.0, power=0.0, cpu=1.0)] * 10)
     assert len(infos) == 4
     result = env.episode_evaluation()
@@ -279,7 +279,7 @@ def test_terminates_when_the_energy_is_spent_with_the_unfinished_penalty(scenari
 
 
 def test_truncates_at_the_time_limit(scenario):
-    env = UavMecEnv(scenario, max_slots=3)
+    env = UavMecEnv(scenario, max_slots=3, shield="none")
     env.reset()
     ends = [env.step(action(env))[2:4] for _ in range(3)]
     assert ends == [(False, False), (False, False), (False, True)]
@@ -325,16 +325,18 @@ def test_a_layout_can_be_given_for_an_episode(scenario):
 
 
 # --- export: evaluate reproduces the episode ------------------------------------------------
+@pytest.mark.parametrize("shield", ["none", "safe"])
 @pytest.mark.parametrize(
     ("scheme", "random_layout", "task_bits"),
     [("noma", False, 3e6), ("tdma", False, 3e6), ("noma", True, 5e6), ("noma", False, 1e8)],
 )
 def test_export_then_evaluate_equals_the_episodes_figures(
-    scenario, scheme, random_layout, task_bits
+    scenario, scheme, random_layout, task_bits, shield
 ):
-    # Small tasks make users finish at different slots; random actions break constraints.
+    # Small tasks make users finish at different slots; unshielded, random actions break
+    # constraints; shielded, the local tail of 1e8-bit tasks is part of the plan.
     system = dataclasses.replace(scenario, task_bits=task_bits)
-    env = UavMecEnv(system, scheme, random_layout=random_layout, max_slots=150)
+    env = UavMecEnv(system, scheme, random_layout=random_layout, max_slots=150, shield=shield)
     env.action_space.seed(11)
     play(env, (env.action_space.sample() for _ in range(150)), seed=5)
     episode = env.episode_evaluation()
@@ -347,7 +349,8 @@ def test_export_then_evaluate_equals_the_episodes_figures(
     assert judged.num_slots == episode.num_slots
     for kind in VIOLATION_KINDS:
         assert judged.violations[kind] == episode.violations[kind], kind
-    assert sum(report.slots for report in episode.violations.values()) > 0
+    broken = sum(report.slots for report in episode.violations.values())
+    assert broken > 0 if shield == "none" else broken == 0 and judged.feasible
 
 
 def test_the_episodes_cost_is_the_sum_of_the_slot_costs(scenario):

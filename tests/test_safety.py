@@ -201,3 +201,12 @@ def test_idle_users_are_zeroed(scenario, paper_layout):
 def test_the_pass_bound_covers_every_raise_and_silencing():
     # K silencings, at most K raises between two of them, one final pass.
     assert max_secrecy_passes(5) == 5 * 6 + 5 + 1
+
+
+def test_non_finite_proposals_are_refused(scenario, paper_layout):
+    state = initial_state(scenario)
+    with pytest.raises(ValueError, match=r"tx_power_w .* non-finite"):
+        shield_decision(
+            scenario, paper_layout, state.position_m, state.remaining_bits, state.position_m,
+            np.full(5, np.nan), np.full(5, 1e8), scheme="noma",
+        )  # fmt: skip

@@ -443,6 +443,13 @@ def study_security(study_dir, samples, seed, out_dir) -> None:
     help="Run directory: checkpoint.pt, policy.pt, log.csv (default: runs/ddpg-SCHEME-seedS).",
 )
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@click.option(
+    "--shield",
+    type=click.Choice(["safe", "none"]),
+    default="safe",
+    show_default=True,
+    help="The safety layer (every plan feasible), or none: the paper's agent.",
+)
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option(
     "--threads",
@@ -459,6 +466,7 @@ def train_command(
     seed: int,
     out_dir: Path | None,
     resume: bool,
+    shield: str,
     device: str,
     threads: int | None,
 ) -> None:
@@ -479,7 +487,7 @@ def train_command(
     out = out_dir if out_dir is not None else Path(f"runs/ddpg-{scheme}-seed{seed}")
     given = {
         name: context.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
-        for name in ("scheme", "seed")
+        for name in ("scheme", "seed", "shield")
     }
     try:
         if resume:
@@ -490,6 +498,7 @@ def train_command(
                 config,
                 episodes=config.episodes if episodes is None else episodes,
                 seed=seed if given["seed"] else config.seed,
+                shield=shield if given["shield"] else config.shield,
                 device=device,
             )
         else:
@@ -497,6 +506,7 @@ def train_command(
             config = DDPGConfig(
                 episodes=DDPGConfig().episodes if episodes is None else episodes,
                 seed=seed,
+                shield=shield,
                 device=device,
             )
         run = train(resolved, scheme, config, out, resume=resume)
