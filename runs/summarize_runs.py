@@ -2,7 +2,8 @@
 
     python runs/summarize_runs.py [RUN_DIR ...]
 
-For each run directory (default: every runs/ddpg-*), the final policy's greedy episode is
+For each run directory (default: every runs/ddpg-*, shielded, and runs/paper-agent/ddpg-*, the
+paper's unshielded agent), the final policy's greedy episode is
 exported as a plan and judged by `model.evaluate.evaluate` on the run's scenario and scheme; the
 table holds the cost, energy, delay, unfinished data, every violation count, the episodes and
 steps trained and the training wall time; it is printed as well.
@@ -28,7 +29,8 @@ def summarize(run_dir: Path) -> dict:
     result = evaluate(agent.scenario, plan, agent.scheme)
     log = pd.read_csv(run_dir / LOG_FILE)
     row = {
-        "run": run_dir.name,
+        "run": str(run_dir.relative_to(RUNS)) if run_dir.is_relative_to(RUNS) else run_dir.name,
+        "shield": agent.config.shield,
         "scheme": agent.scheme,
         "seed": agent.config.seed,
         "episodes": agent.episodes,
@@ -40,7 +42,10 @@ def summarize(run_dir: Path) -> dict:
 
 
 def main() -> None:
-    dirs = [Path(arg) for arg in sys.argv[1:]] or sorted(RUNS.glob("ddpg-*"))
+    dirs = [Path(arg).resolve() for arg in sys.argv[1:]] or [
+        *sorted(RUNS.glob("ddpg-*")),
+        *sorted((RUNS / "paper-agent").glob("ddpg-*")),
+    ]
     table = pd.DataFrame([summarize(d) for d in dirs if (d / "policy.pt").exists()])
     table.to_csv(RUNS / "summary.csv", index=False)
     shown = table.drop(columns=["uav_energy_J"]).round(

@@ -21,6 +21,7 @@ from model.propulsion import (
     propulsion_power_w,
 )
 from model.transition import check_scheme, initial_state, layout, slot_flows, slot_transition
+from solvers.safety import safe_powers
 
 __all__ = [
     "NoFeasiblePlanError",
@@ -108,7 +109,7 @@ def fly_and_serve_plan(
         loiter_m = loiter_offset_m(s, target) if loiter else None
         while state.remaining_bits[k] > 0.0 and len(powers) < max_slots:
             there = _step_towards(state.position_m, target, max_step_m, loiter_m)
-            power = _secure_transmitters(s, layout_, state, there, cpu, scheme)
+            power = _secure_transmitters(s, layout_, state, scheme)
             state = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme).state
             positions.append(state.position_m)
             powers.append(power)
@@ -168,24 +169,13 @@ def _visit_order(scenario) -> list[int]:
     return order
 
 
-def _secure_transmitters(scenario, layout_, state, next_position, cpu, scheme) -> np.ndarray:
-    """P_max for the largest greedily found set of users whose transmissions are all secure."""
-    s = scenario
-    active = state.remaining_bits > 0.0
-    power = np.where(active, s.max_tx_power_w, 0.0)
-    while power.any():
-        flows = slot_flows(
-            s, layout_, state.position_m, next_position, power, cpu, True, active, scheme=scheme
-        )
-        shortfall = flows.violations.secrecy
-        if shortfall.any():
-            power[int(np.argmax(shortfall))] = 0.0
-        elif flows.violations.uav_cpu > 0.0:
-            sending = np.flatnonzero(power)
-            power[sending[int(np.argmin(flows.offloaded_bits[sending]))]] = 0.0
-        else:
-            break
-    return power
+def _secure_transmitters(scenario, layout_, state, scheme) -> np.ndarray:
+    """P_max for the largest set of users with data found greedily whose transmissions are all
+    secure and fit the UAV's CPU: the safety layer's power step (`solvers.safety.safe_powers`)
+    from everyone at P_max, which drops the user furthest below R_min^sec (or, past F_S^max,
+    the smallest contributor) until every transmission holds."""
+    everyone = np.where(state.remaining_bits > 0.0, scenario.max_tx_power_w, 0.0)
+    return safe_powers(scenario, layout_, state.position_m, everyone, scheme=scheme)
 
 
 # Hover candidates of `shared_hover_plan` lie on a grid of this spacing, at Z_min and Z_max. [m]
@@ -249,7 +239,7 @@ def shared_hover_plan(
             target = points[int(np.argmin(fly_slots + finish_slots))]
             loiter_m = loiter_offset_m(s, target) if loiter else None
         there = _step_towards(state.position_m, target, max_step, loiter_m)
-        power = _secure_transmitters(s, layout_, state, there, cpu, scheme)
+        power = _secure_transmitters(s, layout_, state, scheme)
         state = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme).state
         positions.append(state.position_m)
         powers.append(power)

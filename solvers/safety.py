@@ -65,6 +65,7 @@ __all__ = [
     "local_tail",
     "max_secrecy_passes",
     "safe_next_position",
+    "safe_powers",
     "secure_powers",
     "shield_decision",
 ]
@@ -201,6 +202,27 @@ def secure_powers(
     raise AssertionError("secure_powers: no fixed point within the proven number of passes")
 
 
+def safe_powers(scenario, layout_: Layout, position_m, tx_power_w, *, scheme: str) -> np.ndarray:
+    """Powers with every transmission secure and the UAV's CPU within F_S^max (steps 3 and 4
+    of the module docstring), the UAV at `position_m` (3,) [m]. [W]
+
+    `tx_power_w` (K,) must lie in [0, P_max] and be zero for idle users: heuristics pass P_max
+    for every user with data and get the transmitters they can keep.
+    """
+    s = scenario
+    gain_to_uav = gains_to_uav(s, layout_, position_m)
+    power = np.array(tx_power_w, dtype=float)
+    for _ in range(s.num_users + 1):
+        power, rates = secure_powers(s, layout_, gain_to_uav, power, scheme=scheme)
+        credited_bits = offloaded_bits(rates.secrecy_bps * (power > 0.0), s.slot_s)
+        server_cpu = uav_cpu_hz(credited_bits, s.slot_s, s.uav_cycles_per_bit)
+        if excess_over(np.add.reduce(server_cpu), s.max_uav_cpu_hz) == 0.0:
+            break
+        sending = np.flatnonzero(power)
+        power[sending[int(np.argmin(server_cpu[sending]))]] = 0.0
+    return power
+
+
 def shield_decision(
     scenario,
     layout_: Layout,
@@ -239,16 +261,7 @@ def shield_decision(
     position = np.asarray(position_m, dtype=float)
     next_position, moved = safe_next_position(s, position, next_position_m)
 
-    gain_to_uav = gains_to_uav(s, layout_, position)
-    power = proposed_power
-    for _ in range(s.num_users + 1):
-        power, rates = secure_powers(s, layout_, gain_to_uav, power, scheme=scheme)
-        credited_bits = offloaded_bits(rates.secrecy_bps * (power > 0.0), s.slot_s)
-        server_cpu = uav_cpu_hz(credited_bits, s.slot_s, s.uav_cycles_per_bit)
-        if excess_over(np.add.reduce(server_cpu), s.max_uav_cpu_hz) == 0.0:
-            break
-        sending = np.flatnonzero(power)
-        power[sending[int(np.argmin(server_cpu[sending]))]] = 0.0
+    power = safe_powers(s, layout_, position, proposed_power, scheme=scheme)
     sent = proposed_power > 0.0
     return ShieldedDecision(
         next_position_m=next_position,

@@ -325,11 +325,11 @@ def _decision_time_us(act, observation, repeat: int = 200) -> float:
     return 1e6 * statistics.median(seconds)
 
 
-def _ddpg(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
-    """The paper's DDPG-based TDRA agent, trained in the cell; its training log comes along."""
-    from drl import DDPGConfig, greedy_episode, train
+def _trained_ddpg(scenario: Scenario, scheme: str, config):
+    """Train DDPG in a temporary run directory: its greedy episode, the training seconds, the
+    decision time and the training log."""
+    from drl import greedy_episode, train
 
-    config = DDPGConfig(seed=seed, **settings)
     with _one_torch_thread(), tempfile.TemporaryDirectory(prefix="uavmec-ddpg-") as run_dir:
         start = time.perf_counter()
         run = train(scenario, scheme, config, run_dir, progress=False)
@@ -338,29 +338,85 @@ def _ddpg(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodR
         first = np.zeros(run.agent.actor.input_size, dtype=np.float32)
         decision_us = _decision_time_us(run.agent.greedy_action, first)
         log = run.log_path.read_text()
-    return MethodRun(episode.plan, training_s, decision_us, files={"train_log.csv": log})
+    return episode, training_s, decision_us, log
 
 
-def _ddpg_shipped(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
-    """A DDPG policy shipped in the repository, trained with the paper's budget by
-    ``runs/train_paper_budget.sh`` on the paper's scenario; its training time is the one its
-    log recorded. It runs only on the scenario it was trained on."""
-    from drl import greedy_episode, load_agent
+def _ddpg(shield: str) -> MethodFunction:
+    """The DDPG-based TDRA agent trained in the cell, with the safety layer ("safe") or as the
+    paper has it ("none"); its training log comes along."""
 
-    run_dir = Path(settings.get("runs_dir", SHIPPED_RUNS)) / f"ddpg-{scheme}-seed{seed}"
-    with _one_torch_thread():
-        agent = load_agent(run_dir)
-        if agent.scenario != scenario:
-            raise ValueError(
-                f"{run_dir} was trained on another scenario than this cell's; ddpg-shipped runs "
-                "only on the paper's layout of the default scenario (use ddpg to train)"
-            )
-        episode = greedy_episode(agent, scenario, scheme)
-        first = np.zeros(agent.actor.input_size, dtype=np.float32)
-        decision_us = _decision_time_us(agent.greedy_action, first)
-    log = (run_dir / "log.csv").read_text()
-    training_s = float(pd.read_csv(io.StringIO(log))["wall_time_s"].iloc[-1])
-    return MethodRun(episode.plan, training_s, decision_us, files={"train_log.csv": log})
+    def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+        from drl import DDPGConfig
+
+        config = DDPGConfig(seed=seed, shield=shield, **settings)
+        episode, training_s, decision_us, log = _trained_ddpg(scenario, scheme, config)
+        return MethodRun(episode.plan, training_s, decision_us, files={"train_log.csv": log})
+
+    return run
+
+
+# The settings of `ddpg+sca` that go to SCA/BCD; the others go to DDPG.
+_POLISH_SETTINGS = frozenset({"max_iter"})
+
+
+def _ddpg_then_sca(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    """Shielded DDPG trained in the cell, its greedy plan (feasible by the safety layer)
+    polished by SCA/BCD (`optimize(start=...)`). Its solve time is training plus polish."""
+    from drl import DDPGConfig
+    from solvers.sca import SCASettings, optimize
+
+    learner = {k: v for k, v in settings.items() if k not in _POLISH_SETTINGS}
+    polish = {k: v for k, v in settings.items() if k in _POLISH_SETTINGS}
+    config = DDPGConfig(seed=seed, **learner)
+    episode, training_s, decision_us, log = _trained_ddpg(scenario, scheme, config)
+    result = optimize(scenario, scheme, SCASettings(seed=seed, **polish), start=episode.plan)
+    history = io.StringIO()
+    result.history_frame().to_csv(history, index=False)
+    return MethodRun(
+        result.plan,
+        training_s + result.timings.total_s,
+        decision_us,
+        files={"train_log.csv": log, "history.csv": history.getvalue()},
+    )
+
+
+def _ddpg_shipped(runs_subdir: str) -> MethodFunction:
+    """A DDPG policy shipped in the repository under ``runs/<runs_subdir>``, trained with the
+    paper's budget on the paper's scenario by ``runs/train_paper_budget.sh``; its training time
+    is the one its log recorded. It runs only on the scenario it was trained on, in the
+    environment it was trained in (the policy's config says whether shielded)."""
+
+    def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+        from drl import greedy_episode, load_agent
+
+        root = Path(settings.get("runs_dir", SHIPPED_RUNS)) / runs_subdir
+        run_dir = root / f"ddpg-{scheme}-seed{seed}"
+        retrain = f"runs/train_paper_budget.sh {scheme}" + (
+            " none" if runs_subdir == "paper-agent" else ""
+        )
+        if not (run_dir / "policy.pt").exists():
+            raise NoPlanError(f"{run_dir} holds no trained policy; {retrain} trains it")
+        with _one_torch_thread():
+            agent = load_agent(run_dir)
+            if agent.episodes < agent.config.episodes:
+                raise NoPlanError(
+                    f"{run_dir} is trained for {agent.episodes} of its {agent.config.episodes} "
+                    f"episodes; {retrain} resumes it"
+                )
+            if agent.scenario != scenario:
+                raise ValueError(
+                    f"{run_dir} was trained on another scenario than this cell's; shipped "
+                    "policies run only on the paper's layout of the default scenario (use ddpg "
+                    "to train)"
+                )
+            episode = greedy_episode(agent, scenario, scheme)
+            first = np.zeros(agent.actor.input_size, dtype=np.float32)
+            decision_us = _decision_time_us(agent.greedy_action, first)
+        log = (run_dir / "log.csv").read_text()
+        training_s = float(pd.read_csv(io.StringIO(log))["wall_time_s"].iloc[-1])
+        return MethodRun(episode.plan, training_s, decision_us, files={"train_log.csv": log})
+
+    return run
 
 
 # --- stable-baselines3 peers ------------------------------------------------------------------
@@ -472,23 +528,45 @@ register_method(
         seeded=False,  # its seed only shifts its window grid
     )
 )
+_DDPG_EPISODES = _per_preset(
+    {"episodes": 2, "max_slots": 40},
+    {"episodes": 30},
+    {"episodes": 1000},  # Table IV's M_ep
+)
+register_method(MethodSpec(name="ddpg", run=_ddpg("safe"), settings=_DDPG_EPISODES))
 register_method(
     MethodSpec(
-        name="ddpg",
-        run=_ddpg,
+        name="ddpg-paper",
+        run=_ddpg("none"),  # the paper's agent, unshielded: kept so that its result reproduces
+        settings=_DDPG_EPISODES,
+        in_compare=False,  # ddpg-paper-shipped shows it at the paper's budget
+    )
+)
+register_method(
+    MethodSpec(
+        name="ddpg+sca",
+        run=_ddpg_then_sca,
         settings=_per_preset(
-            {"episodes": 2, "max_slots": 40},
-            {"episodes": 30},
-            {"episodes": 1000},  # Table IV's M_ep
+            {**_DDPG_EPISODES["quick"], "max_iter": 1},
+            {**_DDPG_EPISODES["default"], "max_iter": 8},
+            {**_DDPG_EPISODES["paper"], "max_iter": 20},
         ),
     )
 )
 register_method(
     MethodSpec(
         name="ddpg-shipped",
-        run=_ddpg_shipped,
+        run=_ddpg_shipped("."),
         fixed_seeds=(0, 1, 2),  # three policies per scheme in runs/, one per training seed
         paper_layout_only=True,  # they were trained on it
+    )
+)
+register_method(
+    MethodSpec(
+        name="ddpg-paper-shipped",
+        run=_ddpg_shipped("paper-agent"),  # the unshielded runs, as the paper trains
+        fixed_seeds=(0, 1, 2),
+        paper_layout_only=True,
     )
 )
 register_method(
@@ -522,6 +600,12 @@ register_method(
         extra="peers",
     )
 )
+
+
+class NoPlanError(RuntimeError):
+    """A method has no plan to hand over (a shipped policy not trained yet); the message says
+    why and what makes one. The study records it as a `no_plan` row, as a solver's
+    `NoFeasiblePlanError`."""
 
 
 def evaluation_row(evaluation: Evaluation) -> dict:
@@ -567,7 +651,7 @@ def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
     start = time.perf_counter()
     try:
         run = spec.run(scenario, cell.scheme, cell.seed, settings)
-    except NoFeasiblePlanError as error:
+    except (NoFeasiblePlanError, NoPlanError) as error:
         row.update(_no_plan_row(str(error), time.perf_counter() - start))
         return CellResult(row=row, files={})
     evaluation = evaluate(scenario, run.plan, cell.judged_scheme)

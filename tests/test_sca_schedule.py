@@ -25,7 +25,8 @@ def secrecy_at(context, positions, power, active, user):
 
 
 def test_least_secure_power_is_the_threshold(start):
-    """At the power found the model's secrecy rate reaches the floor; a little below, not."""
+    """At the power found the model's secrecy rate reaches the floor (to float rounding: it is
+    the closed form's exact threshold); a little below, not."""
     context, iterate = start
     s = context.scenario
     slots = np.arange(40)
@@ -38,7 +39,8 @@ def test_least_secure_power_is_the_threshold(start):
     assert found.any()
     at = power.copy()
     at[:, 0] = np.where(found, least, 0.0)
-    assert (secrecy_at(context, positions, at, active, 0)[found] >= floor).all()
+    reached = secrecy_at(context, positions, at, active, 0)[found]
+    np.testing.assert_allclose(reached, floor, rtol=1e-12)
     below = power.copy()
     below[:, 0] = np.where(found, least * (1 - 1e-6), 0.0)
     assert (secrecy_at(context, positions, below, active, 0)[found] < floor).all()

@@ -9,24 +9,22 @@ The schedule changes between solves in two ways:
 - it keeps its pairs when a trajectory step leaves some of them insecure: `restore_secrecy`
   raises each such power to the least secure one, where P_max allows;
 - it grows here (`add_transmissions`), once per round: for each user, every slot where it is
-  active but silent and the UAV serves gets the least power that makes it secure (by bisection
-  on the model's rates), provided no other user of the slot loses rate (with NOMA: the user is
-  decoded before every other transmitting one, or nobody else transmits; with TDMA always) and
-  the UAV's CPU holds; the model then judges the whole plan, and the additions are kept only if
-  it stays feasible and the merit falls.
+  active but silent and the UAV serves gets the least power that makes it secure (the model's
+  closed form, `model.rates.least_secure_power_w`), provided no other user of the slot loses
+  rate (with NOMA: the user is decoded before every other transmitting one, or nobody else
+  transmits; with TDMA always) and the UAV's CPU holds; the model then judges the whole plan,
+  and the additions are kept only if it stays feasible and the merit falls.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from model.transition import slot_flows
+from model.rates import least_secure_power_w as closed_form_least_power_w
+from model.transition import gains_to_uav, slot_flows, slot_rates
 from solvers.sca.context import make_iterate
 
 __all__ = ["add_transmissions", "least_secure_power_w", "restore_secrecy"]
-
-# Bisection steps for the least secure power: P_max / 2^40 is far below any meaningful power.
-BISECTION_STEPS = 40
 
 # The secrecy a power found here must reach, in margins above R_min^sec: well above the
 # subproblems' own floor (one margin), so the pair starts strictly feasible for them.
@@ -40,9 +38,10 @@ RESTORE_PASSES = 3
 def least_secure_power_w(context, positions_m, power_w, active, user, floor_bps):
     """The least power of `user` that makes its transmission secure in each slot, or NaN.
 
-    With the other users' powers fixed, user k's secrecy rate rises with its own power wherever
-    it can be secure at all (log of (1 + a p) / (1 + b p) with a > b), so bisection on the
-    model's `slot_flows` finds the least power p with R^sec_k(p) >= `floor_bps`.
+    With the other users' powers fixed, both SINRs of user k are linear in its own power (the
+    SIC orders depend on the gains only), so the model's closed form
+    `model.rates.least_secure_power_w` gives the least p with R^sec_k(p) >= `floor_bps`; it is
+    read off the SINRs at 1 W. The safety layer (`solvers.safety`) uses the same closed form.
 
     Parameters
     ----------
@@ -62,32 +61,20 @@ def least_secure_power_w(context, positions_m, power_w, active, user, floor_bps)
         (M,) the least secure power, NaN where even P_max is not secure. [W]
     """
     s = context.scenario
-
-    def secrecy(own_power):
-        trial = power_w.copy()
-        trial[:, user] = own_power
-        flows = slot_flows(
-            s,
-            context.layout,
-            positions_m,
-            positions_m,
-            trial,
-            np.zeros_like(trial),
-            True,
-            active,
-            scheme=context.scheme,
-        )
-        return flows.secrecy_rate_bps[:, user]
-
-    high = np.full(positions_m.shape[0], s.max_tx_power_w)
-    reachable = secrecy(high) >= floor_bps
-    low = np.zeros_like(high)
-    for _ in range(BISECTION_STEPS):
-        middle = 0.5 * (low + high)
-        secure = secrecy(middle) >= floor_bps
-        high = np.where(secure, middle, high)
-        low = np.where(secure, low, middle)
-    return np.where(reachable, high, np.nan)
+    at_one_watt = np.array(power_w, dtype=float)
+    at_one_watt[:, user] = 1.0
+    at_one_watt *= active  # rule 1: an idle user sends nothing, so its own entry is 0 -> NaN
+    gains = gains_to_uav(s, context.layout, positions_m)
+    rates = slot_rates(s, context.layout, gains, at_one_watt, scheme=context.scheme)
+    least = closed_form_least_power_w(
+        rates.sinr_at_uav[:, user],
+        rates.sinr_at_eve[:, user],
+        at_one_watt[:, user],
+        floor_bps,
+        s.bandwidth_hz,
+        context.time_share,
+    )
+    return np.where(least <= s.max_tx_power_w, least, np.nan)
 
 
 def add_transmissions(context, iterate):
