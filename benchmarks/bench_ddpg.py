@@ -26,6 +26,7 @@ import argparse
 import itertools
 import multiprocessing
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -212,6 +213,43 @@ def greedy_latency_us(repeat: int = 3000) -> float:
     return statistics.median(timings) / 1e3
 
 
+def environment_step_us(slots: int = 3000) -> tuple[float, float, float]:
+    """Median microseconds per environment step with and without the safety layer, on the same
+    uniformly random actions (the paper's scenario, NOMA, K = 5), and of the layer's own call
+    (`solvers.safety.shield_decision`) in the shielded steps."""
+    from solvers import safety
+
+    actions = np.random.default_rng(0).uniform(size=(slots, action_size(Scenario().num_users)))
+    actions = actions.astype(np.float32)
+    layer_s: list[float] = []
+    decide = safety.shield_decision
+
+    def timed_decision(*args, **kwargs):
+        start = time.perf_counter()
+        decision = decide(*args, **kwargs)
+        layer_s.append(time.perf_counter() - start)
+        return decision
+
+    medians = []
+    for shield in ("safe", "none"):
+        env = UavMecEnv(Scenario(), "noma", shield=shield)
+        env.reset(seed=0)
+        per_step = []
+        drl_env = sys.modules[UavMecEnv.__module__]
+        drl_env.shield_decision = timed_decision if shield == "safe" else decide
+        try:
+            for action in actions:
+                start = time.perf_counter()
+                _, _, terminated, truncated, _ = env.step(action)
+                per_step.append(time.perf_counter() - start)
+                if terminated or truncated:
+                    env.reset()
+        finally:
+            drl_env.shield_decision = decide
+        medians.append(1e6 * statistics.median(per_step))
+    return medians[0], medians[1], 1e6 * statistics.median(layer_s)
+
+
 def measure(what: str, threads: int, steps: int):
     """One measurement in this process: torch's threads are set before any torch work."""
     torch.set_num_threads(threads)
@@ -231,6 +269,8 @@ def measure(what: str, threads: int, steps: int):
         return update_and_collect_ms(backward="autograd")
     if what == "latency":
         return greedy_latency_us()
+    if what == "environment":
+        return environment_step_us()
     if what == "gemm":
         return measured_gemm_seconds(
             step_gemms(Scenario().num_users, critic_weight_grads_in_actor_step=True)
@@ -278,6 +318,7 @@ def main() -> None:
                     "breakdown",
                     "breakdown-autograd",
                     "latency",
+                    "environment",
                 )
             }
         seconds, (ours, episode_steps) = measured["gemm"], measured["uavmec"]
@@ -286,6 +327,7 @@ def main() -> None:
         update_ms, collect_ms = measured["breakdown"]
         update_autograd_ms, _ = measured["breakdown-autograd"]
         latency_us = measured["latency"]
+        shielded_us, unshielded_us, layer_us = measured["environment"]
         throughput = gemm_flops(full_gemms) / seconds
         floor_full_ms = 1e3 * seconds
         floor_ours_ms = 1e3 * gemm_flops(ours_gemms) / throughput
@@ -315,6 +357,11 @@ def main() -> None:
         )
         print(f"  of which collect and store              {collect_ms:7.2f} ms")
         print(f"greedy decision per slot                  {latency_us:7.1f} us (target <= 200 us)")
+        print(
+            f"environment step, random actions          {shielded_us:7.1f} us with the safety "
+            f"layer, {unshielded_us:.1f} us without; the layer's call {layer_us:.1f} us "
+            "(target <= 100 us)"
+        )
         print(
             f"paper budget, {PAPER_EPISODES} episodes x {episode_steps:.0f} slots  "
             f"{budget_h:7.2f} h at this rate"

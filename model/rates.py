@@ -46,7 +46,7 @@ def _later_index(num_users: int) -> np.ndarray:
     return np.arange(num_users)[None, :] > np.arange(num_users)[:, None]
 
 
-def uav_sinr(gain_to_uav, tx_power_w, noise_w, *, noma: bool = True):
+def uav_sinr(gain_to_uav, tx_power_w, noise_w, *, noma: bool = True, decoded_after=None):
     """SINR of each user's signal at the UAV.
 
     NOMA: eq. (SNRkS) after step (a), the jammer's noise removed and U_k interfered only by the
@@ -61,11 +61,14 @@ def uav_sinr(gain_to_uav, tx_power_w, noise_w, *, noma: bool = True):
         Transmit powers p_k, shape (..., K); zero for a silent user. [W]
     noise_w : float
         Noise power sigma_S^2. [W]
+    decoded_after : numpy.ndarray, optional
+        `sic_decoded_after(gain_to_uav)`, where the caller has it already (it depends on the
+        gains only).
     """
     received = gain_to_uav * tx_power_w
     if not noma:
         return received / noise_w
-    weaker = sic_decoded_after(gain_to_uav)
+    weaker = sic_decoded_after(gain_to_uav) if decoded_after is None else decoded_after
     interference = np.add.reduce(weaker * received[..., None, :], axis=-1)
     return received / (interference + noise_w)
 

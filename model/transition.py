@@ -166,13 +166,18 @@ def gains_to_uav(scenario, layout_: Layout, position_m):
     return ground_to_air_gain(horizontal, position[..., None, 2], scenario)
 
 
-def slot_rates(scenario, layout_: Layout, gain_to_uav, tx_power_w, *, scheme: str) -> SlotRates:
+def slot_rates(
+    scenario, layout_: Layout, gain_to_uav, tx_power_w, *, scheme: str, decoded_after=None
+) -> SlotRates:
     """Every user's rate at the UAV and at the eavesdropper, and its secrecy rate, for the
-    powers sent (zero for a silent or idle user) and the gains of `gains_to_uav`."""
+    powers sent (zero for a silent or idle user) and the gains of `gains_to_uav`
+    (`decoded_after`: their SIC order, `model.rates.sic_decoded_after`, where known)."""
     s = scenario
     noma = scheme == "noma"
     share = time_share(scheme, s.num_users)
-    sinr_at_uav = uav_sinr(gain_to_uav, tx_power_w, s.noise_at_uav_w, noma=noma)
+    sinr_at_uav = uav_sinr(
+        gain_to_uav, tx_power_w, s.noise_at_uav_w, noma=noma, decoded_after=decoded_after
+    )
     sinr_at_eve = eve_worst_case_sinr(
         layout_.eve, tx_power_w, s.jammer_power_w, s.noise_at_eve_w, noma=noma
     )

@@ -175,7 +175,7 @@ def secure_powers(
     interferes = sic_decoded_after(gain_to_uav) if scheme == "noma" else None
     power = np.array(tx_power_w, dtype=float)
     for _ in range(max_secrecy_passes(s.num_users)):
-        rates = slot_rates(s, layout_, gain_to_uav, power, scheme=scheme)
+        rates = slot_rates(s, layout_, gain_to_uav, power, scheme=scheme, decoded_after=interferes)
         sending = power > 0.0
         shortfall = secrecy_shortfall_bps(rates.secrecy_bps, s) * sending
         if not shortfall.any():
@@ -194,7 +194,9 @@ def secure_powers(
             if not exposed.any():
                 power = trial
                 continue
-            trial_rates = slot_rates(s, layout_, gain_to_uav, trial, scheme=scheme)
+            trial_rates = slot_rates(
+                s, layout_, gain_to_uav, trial, scheme=scheme, decoded_after=interferes
+            )
             if (secrecy_shortfall_bps(trial_rates.secrecy_bps[exposed], s) == 0.0).all():
                 power = trial
                 continue
@@ -256,8 +258,10 @@ def shield_decision(
         if not np.isfinite(value).all():
             raise ValueError(f"shield_decision: {name} = {value!r} has non-finite entries")
     active = np.asarray(remaining_bits) > 0.0
-    proposed_power = np.clip(np.asarray(tx_power_w, dtype=float), 0.0, s.max_tx_power_w) * active
-    cpu = np.clip(np.asarray(cpu_hz, dtype=float), 0.0, s.max_user_cpu_hz) * active
+    # np.minimum/np.maximum: np.clip's Python layer costs more than the arithmetic here.
+    power = np.minimum(np.maximum(np.asarray(tx_power_w, dtype=float), 0.0), s.max_tx_power_w)
+    proposed_power = power * active
+    cpu = np.minimum(np.maximum(np.asarray(cpu_hz, dtype=float), 0.0), s.max_user_cpu_hz) * active
     position = np.asarray(position_m, dtype=float)
     next_position, moved = safe_next_position(s, position, next_position_m)
 

@@ -1,6 +1,7 @@
 """The method registry: one `MethodSpec` per method, and everything built from it."""
 
 import json
+import re
 
 import pandas as pd
 import pytest
@@ -113,7 +114,7 @@ def test_cli_presets_and_compare_are_the_registry():
     for command in with_methods:
         (option,) = [p for p in command.params if p.name == "methods"]
         assert option.help.endswith(f"allowed: {', '.join(names)}.")
-    with pytest.raises(click.BadParameter, match=f"allowed: {', '.join(names)}$"):
+    with pytest.raises(click.BadParameter, match=re.escape(f"allowed: {', '.join(names)}") + "$"):
         parse_methods("sca,nope")
     # every preset holds exactly the registry's settings
     for preset in PRESET_NAMES:
@@ -144,7 +145,10 @@ def test_the_built_in_specs():
         "shared-hover",
         "sca",
         "ddpg",
+        "ddpg-paper",
+        "ddpg+sca",
         "ddpg-shipped",
+        "ddpg-paper-shipped",
         "td3",
         "sac",
         "ppo",
@@ -156,8 +160,17 @@ def test_the_built_in_specs():
         "shared-hover",
         "sca",
     }
-    assert {n for n, s in METHODS.items() if s.paper_layout_only} == {"ddpg-shipped"}
-    assert METHODS["ddpg-shipped"].fixed_seeds == (0, 1, 2)
+    shipped = {"ddpg-shipped", "ddpg-paper-shipped"}
+    assert {n for n, s in METHODS.items() if s.paper_layout_only} == shipped
+    assert all(METHODS[n].fixed_seeds == (0, 1, 2) for n in shipped)
+    assert "ddpg-paper" not in compare_methods() and "ddpg+sca" in compare_methods()
+    # DDPG, its unshielded twin and the polished DDPG train with the same budget.
+    for preset in ("quick", "default", "paper"):
+        budget = METHODS["ddpg"].settings[preset]
+        assert METHODS["ddpg-paper"].settings[preset] == budget
+        assert {
+            k: v for k, v in METHODS["ddpg+sca"].settings[preset].items() if k != "max_iter"
+        } == budget
     peers = {n for n, s in METHODS.items() if s.dependency == "stable_baselines3"}
     assert peers == {"td3", "sac", "ppo"}
     # the learners share the step budget: DDPG's episodes at 200 steps an episode

@@ -67,12 +67,24 @@ def test_quick_compare_tables(quick_compare):
     sca = written[written["method"] == "sca"]
     assert sca["feasible"].all()
     assert (sca["cost"] < written.loc[written["method"] == "local", "cost"].min()).all()
+    # every learner trains and acts under the safety layer: each of its plans is feasible
+    shielded = written[written["method"].isin(["ddpg", "ddpg+sca", "td3", "sac", "ppo"])]
+    assert len(shielded) == 5 * 4 and shielded["feasible"].all()
+    # ddpg+sca polishes the very plan ddpg hands over (same seed, same training): never dearer
+    keys = ["scheme", "layout", "seed"]
+    ddpg = written[written["method"] == "ddpg"].set_index(keys)["cost"]
+    polished = written[written["method"] == "ddpg+sca"].set_index(keys)["cost"]
+    assert (polished <= ddpg.loc[polished.index]).all()
+    # the paper's unshielded agent is kept, infeasible as the paper trains it
+    paper = written[written["method"] == "ddpg-paper-shipped"]
+    assert len(paper) == 6 and not paper["feasible"].any()
 
 
 def test_security_of_the_quick_compare(quick_compare):
     out, runs, _ = quick_compare
     table = run_security(out, samples=200, echo=lambda *_: None)
-    assert len(table) == len(runs)
+    # every run with a plan (a shipped policy not trained yet is a no_plan row)
+    assert len(table) == int((runs["no_plan"].fillna("") == "").sum())
     secure = table[table["model_secrecy_violations"] == 0]
     assert len(secure) > 0 and (secure["insecure_fraction"] == 0.0).all()
     assert (out / "security.csv").exists()
