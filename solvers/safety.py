@@ -114,7 +114,7 @@ def safe_next_position(scenario, position_m, next_position_m) -> tuple[np.ndarra
     here = np.asarray(position_m, dtype=float)
     proposed = np.asarray(next_position_m, dtype=float)
     end = _allowed_end(scenario, here, proposed)
-    return end, not np.array_equal(end, proposed)
+    return end, bool((end != proposed).any())
 
 
 def _allowed_end(scenario, here, proposed) -> np.ndarray:
