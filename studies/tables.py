@@ -84,8 +84,9 @@ def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFra
 
 def format_table(summary: pd.DataFrame) -> str:
     """The summary as a readable fixed-width table."""
+    width = max([14, *(len(str(name)) for name in summary["method"])])
     lines = [
-        f"{'method':<14} {'scheme':<6} {'runs':>4} {'feasible':>8} {'cost mean':>10} "
+        f"{'method':<{width}} {'scheme':<6} {'runs':>4} {'feasible':>8} {'cost mean':>10} "
         f"{'95% CI':>21} {'x best':>7} {'delay s':>9} {'energy J':>9} {'viol.':>6} "
         f"{'solve s':>9}"
     ]
@@ -96,7 +97,7 @@ def format_table(summary: pd.DataFrame) -> str:
             else "-"
         )
         lines.append(
-            f"{row.method:<14} {row.scheme:<6} {row.runs:>4} {row.feasible_runs:>8} "
+            f"{row.method:<{width}} {row.scheme:<6} {row.runs:>4} {row.feasible_runs:>8} "
             f"{row.cost_mean:>10.4g} {ci:>21} {row.cost_ratio_to_best:>7.3g} "
             f"{row.delay_s_mean:>9.4g} {row.energy_J_mean:>9.4g} "
             f"{row.violation_slots_mean:>6.3g} {row.solve_time_s_mean:>9.3g}"
