@@ -184,6 +184,20 @@ class TrainingRun:
         return self.out_dir / POLICY_FILE
 
 
+def environment_of(config, scenario: Scenario, scheme: str, *, random_layout=False) -> UavMecEnv:
+    """The environment a run with `config` trains and rolls out in (its time limit, silence
+    threshold and safety layer); greedy rollouts fly the scenario's or a given layout."""
+    return UavMecEnv(
+        scenario,
+        scheme,
+        random_layout=random_layout,
+        max_slots=config.max_slots,
+        silence_threshold=config.silence_threshold,
+        shield=config.shield,
+        intervention_penalty=config.intervention_penalty,
+    )
+
+
 def run_settings(out_dir) -> tuple[Scenario, str, DDPGConfig]:
     """The scenario, scheme and configuration of the run in `out_dir` (from its checkpoint)."""
     path = Path(out_dir) / CHECKPOINT_FILE
@@ -246,15 +260,7 @@ def train(
     log = CsvLog(out / LOG_FILE, LOG_COLUMNS)
     greedy_log = CsvLog(out / GREEDY_LOG_FILE, GREEDY_LOG_COLUMNS)
     k = scenario.num_users
-    env = UavMecEnv(
-        scenario,
-        scheme,
-        random_layout=config.random_layout,
-        max_slots=config.max_slots,
-        silence_threshold=config.silence_threshold,
-        shield=config.shield,
-        intervention_penalty=config.intervention_penalty,
-    )
+    env = environment_of(config, scenario, scheme, random_layout=config.random_layout)
     # Every random stream comes from the seed: torch's for the networks' initialisation, and
     # one numpy generator each for the noise, the replay sampling and the environment.
     torch.manual_seed(config.seed)
@@ -563,15 +569,7 @@ def greedy_episode(
             f"the agent was trained for {ObservationLayout.num_users(expected)} users; the "
             f"scenario has K = {scenario.num_users}"
         )
-    config = agent.config
-    env = UavMecEnv(
-        scenario,
-        scheme,
-        max_slots=config.max_slots,
-        silence_threshold=config.silence_threshold,
-        shield=config.shield,
-        intervention_penalty=config.intervention_penalty,
-    )
+    env = environment_of(agent.config, scenario, scheme)
     options = None if users_xy_m is None else {"users_xy_m": users_xy_m}
     observation, _ = env.reset(options=options)
     steps = 0
