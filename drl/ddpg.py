@@ -90,6 +90,9 @@ class DDPGConfig:
     the layer played (see the README's "Learning under the layer")."""
     intervention_penalty: float = 0.0
     """Reward charged per change the layer makes (a user raised or silenced, a step moved)."""
+    reward_shaping: bool = False
+    """Under the layer, shape the reward by the potential -(the cost of finishing locally),
+    discounted by `gamma` (`drl.env.UavMecEnv`'s `shaping_discount`; chosen, not the paper's)."""
     backward: str = "manual"
     """Who forms the networks' gradients: "manual", their hand-written backward pass (faster),
     or "autograd", the reference (see `drl.networks`); the same to float rounding."""
@@ -113,6 +116,8 @@ class DDPGConfig:
             raise ValueError(
                 f"DDPGConfig.intervention_penalty = {self.intervention_penalty!r}; allowed: >= 0"
             )
+        if self.reward_shaping and self.shield != "safe":
+            raise ValueError("DDPGConfig.reward_shaping needs shield = 'safe'")
         if self.backward not in BACKWARDS:
             raise ValueError(f"DDPGConfig.backward = {self.backward!r}; allowed: {BACKWARDS}")
         object.__setattr__(self, "hidden_sizes", tuple(int(n) for n in self.hidden_sizes))

@@ -34,7 +34,7 @@ from model.transition import (
     slot_transition,
     time_share,
 )
-from solvers.safety import LocalTail, local_tail, shield_decision
+from solvers.safety import LocalTail, local_tail, local_tail_cost, shield_decision
 
 __all__ = [
     "DEFAULT_MAX_SLOTS",
@@ -241,6 +241,7 @@ class UavMecEnv(gym.Env):
         silence_threshold: float = SILENCE_THRESHOLD,
         shield: str = "safe",
         intervention_penalty: float = 0.0,
+        shaping_discount: float | None = None,
         render_mode: str | None = None,
     ) -> None:
         if shield not in SHIELDS:
@@ -249,6 +250,10 @@ class UavMecEnv(gym.Env):
             raise ValueError(
                 f"intervention_penalty = {intervention_penalty!r}; allowed: a number >= 0"
             )
+        if shaping_discount is not None and not 0.0 < shaping_discount <= 1.0:
+            raise ValueError(f"shaping_discount = {shaping_discount!r}; allowed: None or (0, 1]")
+        if shaping_discount is not None and shield != "safe":
+            raise ValueError("shaping_discount: the shaping's potential needs shield='safe'")
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}: this environment does not render")
         if max_slots < 1:
@@ -262,6 +267,7 @@ class UavMecEnv(gym.Env):
         self.silence_threshold = float(silence_threshold)
         self.shield = shield
         self.intervention_penalty = float(intervention_penalty)
+        self.shaping_discount = shaping_discount
         self.render_mode = render_mode
 
         s = self.scenario
@@ -422,11 +428,21 @@ class UavMecEnv(gym.Env):
 
         interventions = int(decision.raised.sum() + decision.silenced.sum() + decision.moved)
         penalty_intervention = self.intervention_penalty * interventions
-        reward = reward_offload - cost - tail_cost - penalty_intervention
+        shaping = 0.0
+        if self.shaping_discount is not None:
+            # Potential-based shaping (Ng, Harada and Russell 1999), gamma Phi(s') - Phi(s) with
+            # Phi(s) = -(the cost of finishing locally from s) and Phi = 0 once done: it credits
+            # each slot with the local cost it saves, where otherwise the tail's cost would fall
+            # in one sum at the mission's end; it leaves the optimal policy unchanged.
+            before = float(local_tail_cost(s, state.remaining_bits))
+            after = 0.0 if terminated else float(local_tail_cost(s, self._state.remaining_bits))
+            shaping = before - self.shaping_discount * after
+        reward = reward_offload - cost - tail_cost - penalty_intervention + shaping
         info = {
             "slot": self._slot - 1,
             "reward_offload": reward_offload,
             "penalty_intervention": penalty_intervention,
+            "shaping": shaping,
             "cost": cost,
             "tail_cost": tail_cost,
             "tail_slots": tail_slots,

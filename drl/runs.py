@@ -195,6 +195,7 @@ def environment_of(config, scenario: Scenario, scheme: str, *, random_layout=Fal
         silence_threshold=config.silence_threshold,
         shield=config.shield,
         intervention_penalty=config.intervention_penalty,
+        shaping_discount=config.gamma if config.reward_shaping else None,
     )
 
 

@@ -42,7 +42,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-from model.computing import local_bits, offloaded_bits, remaining_bits, uav_cpu_hz
+from model.computing import (
+    FINISHED_BELOW_BITS,
+    local_bits,
+    local_energy_j,
+    offloaded_bits,
+    remaining_bits,
+    uav_cpu_hz,
+)
+from model.cost import average_cost
 from model.geometry import distance_to_disk_m, speed_mps
 from model.rates import least_secure_power_w, sic_decoded_after
 from model.transition import (
@@ -63,6 +71,7 @@ __all__ = [
     "LocalTail",
     "ShieldedDecision",
     "local_tail",
+    "local_tail_cost",
     "max_secrecy_passes",
     "safe_next_position",
     "safe_powers",
@@ -327,3 +336,22 @@ def local_tail(scenario, layout_: Layout, state: SlotState, *, scheme: str) -> L
         uav_energy_left_j=energy_left,
         uav_energy_overrun_j=uav_energy_overrun_j(energy_left),
     )
+
+
+def local_tail_cost(scenario, remaining_bits) -> np.ndarray:
+    """The cost U_c of the local tail that `local_tail` plays from `remaining_bits` (..., K), in
+    closed form: user k computes at F_max for the slots its L_k needs, n_k = floor((L_k - 1 bit)
+    / b) + 1 with b the bits of a slot at F_max (a remainder under a bit is finished, as in
+    `model.computing.remaining_bits`), each slot delta_t of delay and its energy at F_max. The
+    cost is linear (eq. (AverCost)), so the sum over users is the tail's. (...,)
+
+    The environment's reward shaping uses it as the potential of a state: what finishing from
+    there without the UAV would cost.
+    """
+    s = scenario
+    left = np.asarray(remaining_bits, dtype=float)
+    per_slot = local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
+    slots = np.where(left > 0.0, np.floor((left - FINISHED_BELOW_BITS) / per_slot) + 1.0, 0.0)
+    energy = local_energy_j(s.max_user_cpu_hz, s.slot_s, s.user_capacitance)
+    total_slots = np.add.reduce(slots, axis=-1)
+    return average_cost(total_slots * energy, total_slots * s.slot_s, s)

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from drl.env import UavMecEnv
 from model.evaluate import evaluate
 from model.scenario import Scenario, with_random_users
+from solvers.baselines import local_plan
 
 TRACE = Path(__file__).parent / "data" / "unshielded_trace.npz"
 
@@ -159,3 +160,25 @@ def test_bad_shield_arguments_are_refused(scenario):
         UavMecEnv(scenario, shield="maybe")
     with pytest.raises(ValueError, match="intervention_penalty"):
         UavMecEnv(scenario, intervention_penalty=-1.0)
+
+
+def test_shaping_telescopes_to_the_cost_of_computing_everything_locally(scenario):
+    # With discount 1 the shaping terms sum to Phi(end) - Phi(start) = 0 + the all-local cost, so
+    # the shaped return is the plain one plus that constant: the shaping changes no ranking.
+    plain = UavMecEnv(scenario, "noma", max_slots=80)
+    shaped = UavMecEnv(scenario, "noma", max_slots=80, shaping_discount=1.0)
+    returns = []
+    for env in (plain, shaped):
+        env.reset(seed=0)
+        rng = np.random.default_rng(5)
+        total = 0.0
+        while True:
+            _, reward, terminated, _, _ = env.step(rng.uniform(size=13).astype(np.float32))
+            total += reward
+            if terminated:
+                break
+        returns.append(total)
+    all_local = evaluate(scenario, local_plan(scenario), "noma").cost
+    assert returns[1] - returns[0] == pytest.approx(all_local, rel=1e-9)
+    with pytest.raises(ValueError, match="needs shield='safe'"):
+        UavMecEnv(scenario, shield="none", shaping_discount=0.99)
