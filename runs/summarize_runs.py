@@ -46,7 +46,16 @@ def main() -> None:
         *sorted(RUNS.glob("ddpg-*")),
         *sorted((RUNS / "paper-agent").glob("ddpg-*")),
     ]
-    table = pd.DataFrame([summarize(d) for d in dirs if (d / "policy.pt").exists()])
+    finished = []
+    for run_dir in dirs:
+        if not (run_dir / "policy.pt").exists():
+            continue
+        agent = load_agent(run_dir)
+        if agent.episodes < agent.config.episodes:
+            print(f"{run_dir}: {agent.episodes} of {agent.config.episodes} episodes, left out")
+            continue
+        finished.append(run_dir)
+    table = pd.DataFrame([summarize(d) for d in finished])
     table.to_csv(RUNS / "summary.csv", index=False)
     shown = table.drop(columns=["uav_energy_J"]).round(
         {"training_min": 1, "cost": 2, "energy_J": 2, "delay_s": 1}

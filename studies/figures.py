@@ -120,7 +120,7 @@ def plot_convergence(logs: pd.DataFrame, path: Path) -> None:
     """Fig. 3's two panels from training logs: return and cost per episode, one line per
     ``label``, smoothed by a running mean over a twentieth of the episodes.
 
-    ``logs`` has the columns ``label``, ``episode``, ``return`` and ``cost`` (a `drl.ddpg`
+    ``logs`` has the columns ``label``, ``episode``, ``return`` and ``cost`` (a `drl.runs`
     training log with a label added); `runs/plot_convergence.py` draws the paper-budget runs
     with it.
     """
