@@ -227,6 +227,21 @@ class UavMecEnv(gym.Env):
         The time limit of an episode (see `DEFAULT_MAX_SLOTS`).
     silence_threshold : float
         Power actions below it are silence (see `SILENCE_THRESHOLD`).
+    shield : {"safe", "none"}
+        "safe" (the default): the safety layer of `solvers.safety` between the scaled action and
+        the model, and a mission that ends with a local tail where the next slot would overspend
+        the UAV's energy or the time limit comes with data left; every exported plan is then
+        feasible, the reward is r_off - U_c minus the tail's cost at the end (no kappa or zeta
+        terms: nothing they punish can happen), an episode always terminates, and `info` adds
+        `shield_raised`, `shield_silenced`, `shield_moved`, `tail_slots`, `tail_cost`,
+        `uav_serving`, `executed_action`, `penalty_intervention` and `shaping`. "none": the
+        paper's environment as described above, unchanged.
+    intervention_penalty : float
+        With the layer, reward charged per change it makes (users raised or silenced, a step
+        moved); 0 by default.
+    shaping_discount : float, optional
+        With the layer, add the potential-based shaping gamma Phi(s') - Phi(s), Phi = -(the cost
+        of finishing locally, `solvers.safety.local_tail_cost`), with this gamma; off by default.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
