@@ -194,7 +194,9 @@ def secure_powers(
             rates.sinr_at_uav, rates.sinr_at_eve, power, s.min_secrecy_rate_bps,
             s.bandwidth_hz, share,
         )[user]  # fmt: skip
-        if least <= s.max_tx_power_w:
+        # A raise must raise: were a user insecure at its own least power by rounding, it is
+        # silenced rather than raised again (which keeps the pass bound).
+        if power[user] < least <= s.max_tx_power_w:
             trial = power.copy()
             trial[user] = least
             exposed = sending & (shortfall == 0.0)
