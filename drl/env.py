@@ -21,7 +21,7 @@ from gymnasium import spaces
 from model.channel import ground_to_air_gain
 from model.constraints import CONSTRAINTS, SlotViolations
 from model.evaluate import Evaluation, Rollout, summarize
-from model.geometry import spherical_step_m
+from model.geometry import spherical_step_inverse, spherical_step_m
 from model.plan import Plan
 from model.rates import rate_bps, uav_sinr
 from model.scenario import Scenario, random_users
@@ -483,17 +483,13 @@ class UavMecEnv(gym.Env):
         the inverse of the action scaling, the proposed angles kept for a step of length 0."""
         slices = self.action_layout
         executed = np.array(proposed, dtype=np.float32)
-        step = decision.next_position_m - position_m
-        length = float(np.sqrt(step @ step))
-        if length > 0.0:
-            polar = math.acos(max(-1.0, min(1.0, step[2] / length)))
-            azimuth = math.atan2(step[1], step[0]) % (2.0 * math.pi)
-            executed[slices.motion] = (
-                np.array([length / self.episode_scenario.slot_s, polar, azimuth])
-                / self._motion_scale
-            )
-        else:
+        speed, polar, azimuth = spherical_step_inverse(
+            position_m, decision.next_position_m, self.episode_scenario.slot_s
+        )
+        if math.isnan(polar):  # no step: the proposed angles stay
             executed[slices.motion][0] = 0.0
+        else:
+            executed[slices.motion] = np.array([speed, polar, azimuth]) / self._motion_scale
         # Rounded up to float32: a power raised to exactly the least secure one stays secure.
         power = (decision.tx_power_w / self._power_scale).astype(np.float32)
         short = power.astype(float) * self._power_scale < decision.tx_power_w

@@ -6,6 +6,8 @@ carry their coordinates in the last axis.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -128,6 +130,19 @@ def spherical_step_m(position_m, speed_mps, polar_rad, azimuth_rad, slot_s):
         axis=-1,
     )
     return position + displacement
+
+
+def spherical_step_inverse(position_m, next_position_m, slot_s):
+    """Speed, polar and azimuth angle of the straight step from `position_m` to
+    `next_position_m` (3,): eq. (x0)-(z0) solved for (v, theta, phi). A step of length 0 has
+    no direction: its angles are NaN. [m/s, rad in [0, pi], rad in [0, 2 pi)]"""
+    step = np.asarray(next_position_m, dtype=float) - np.asarray(position_m, dtype=float)
+    length = math.sqrt(float(step @ step))
+    if length == 0.0:
+        return 0.0, math.nan, math.nan
+    polar = math.acos(max(-1.0, min(1.0, step[2] / length)))
+    azimuth = math.atan2(step[1], step[0]) % (2.0 * math.pi)
+    return length / slot_s, polar, azimuth
 
 
 def speed_mps(position_m, next_position_m, slot_s):

@@ -48,3 +48,15 @@ def test_speed_of_a_step_matches_its_length():
     start = np.array([[0.0, 0.0, 100.0], [1.0, 2.0, 120.0]])
     end = start + np.array([[3.0, 4.0, 0.0], [0.0, 0.0, -5.0]])
     assert_allclose(speed_mps(start, end, 0.5), [10.0, 10.0])
+
+
+def test_the_inverse_spherical_step_recovers_speed_and_angles():
+    from model.geometry import spherical_step_inverse, spherical_step_m
+
+    rng = np.random.default_rng(7)
+    here = np.array([100.0, 200.0, 120.0])
+    for _ in range(200):
+        speed, polar, azimuth = rng.uniform(0.1, 20), rng.uniform(0.01, 3.13), rng.uniform(0, 6.28)
+        there = spherical_step_m(here, speed, polar, azimuth, 0.5)
+        assert np.allclose(spherical_step_inverse(here, there, 0.5), (speed, polar, azimuth))
+    assert spherical_step_inverse(here, here, 0.5)[0] == 0.0
