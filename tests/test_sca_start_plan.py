@@ -209,3 +209,16 @@ def test_optimize_start_names_a_malformed_plan_file(tmp_path):
     )
     assert result.exit_code == 1
     assert f"{start_file}: missing column(s) cpu_5_hz" in result.output
+
+
+def test_cli_refuses_to_overwrite_its_start_plan(tmp_path):
+    from click.testing import CliRunner
+
+    from uavmec.cli import main
+
+    plan = tmp_path / "start.csv"
+    shared_hover_plan(Scenario()).to_csv(plan)
+    before = plan.read_bytes()
+    result = CliRunner().invoke(main, ["optimize", "--start", str(plan), "-o", str(plan)])
+    assert result.exit_code == 2 and "is the start plan" in result.output
+    assert plan.read_bytes() == before

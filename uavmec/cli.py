@@ -590,6 +590,10 @@ def optimize_command(
 
     resolved = read_scenario(scenario_file)
     start = None
+    if start_file is not None and start_file.resolve() == Path(output).resolve():
+        raise click.BadParameter(
+            f"{output} is the start plan; write the polished plan to another file", param_hint="-o"
+        )
     if start_file is not None:
         try:
             start = Plan.from_csv(start_file, resolved)
