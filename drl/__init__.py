@@ -43,6 +43,7 @@ if TYPE_CHECKING:
     from drl.ddpg import DDPGAgent, DDPGConfig, noise_scale
     from drl.networks import MLP, Critic, make_actor, polyak_update
     from drl.runs import (
+        BEST_POLICY_FILE,
         CHECKPOINT_FILE,
         GREEDY_LOG_COLUMNS,
         GREEDY_LOG_FILE,
@@ -53,6 +54,7 @@ if TYPE_CHECKING:
         TrainedAgent,
         TrainingDivergedError,
         TrainingRun,
+        best_greedy_cost,
         greedy_episode,
         greedy_plan,
         load_agent,
@@ -72,6 +74,8 @@ _LAZY = {
         "LOG_COLUMNS",
         "LOG_FILE",
         "POLICY_FILE",
+        "BEST_POLICY_FILE",
+        "best_greedy_cost",
         "GreedyEpisode",
         "TrainedAgent",
         "TrainingDivergedError",
@@ -86,6 +90,7 @@ _LAZY = {
 _MODULE_OF = {name: module for module, names in _LAZY.items() for name in names}
 
 __all__ = [
+    "BEST_POLICY_FILE",
     "CHECKPOINT_FILE",
     "DEFAULT_MAX_SLOTS",
     "ENV_ID",
@@ -109,6 +114,7 @@ __all__ = [
     "TrainingRun",
     "UavMecEnv",
     "action_size",
+    "best_greedy_cost",
     "greedy_episode",
     "greedy_plan",
     "load_agent",

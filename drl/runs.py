@@ -22,6 +22,7 @@ import csv
 import dataclasses
 import json
 import math
+import shutil
 import time
 from collections import deque
 from collections.abc import Callable
@@ -44,6 +45,7 @@ from model.scenario import Scenario
 from model.scenario_file import save_scenario
 
 __all__ = [
+    "BEST_POLICY_FILE",
     "CHECKPOINT_FILE",
     "GREEDY_LOG_COLUMNS",
     "GREEDY_LOG_FILE",
@@ -54,6 +56,7 @@ __all__ = [
     "TrainedAgent",
     "TrainingDivergedError",
     "TrainingRun",
+    "best_greedy_cost",
     "greedy_episode",
     "greedy_plan",
     "load_agent",
@@ -64,6 +67,7 @@ __all__ = [
 
 CHECKPOINT_FILE = "checkpoint.pt"
 POLICY_FILE = "policy.pt"
+BEST_POLICY_FILE = "best_policy.pt"
 LOG_FILE = "log.csv"
 GREEDY_LOG_FILE = "greedy.csv"
 CHECKPOINT_FORMAT = 1
@@ -158,6 +162,18 @@ def _figures(evaluation: Evaluation, terminated: bool, steps: int) -> dict:
     return figures
 
 
+def _feasible_row(row: dict) -> bool:
+    """A greedy log row whose plan finished every task and broke no constraint."""
+    return float(row["unfinished_bits"]) == 0.0 and all(
+        int(row[f"violations_{kind}"]) == 0 for kind in VIOLATION_KINDS
+    )
+
+
+def best_greedy_cost(rows) -> float:
+    """The lowest cost of a feasible greedy plan among greedy log rows (inf if none)."""
+    return min((float(row["cost"]) for row in rows if _feasible_row(row)), default=math.inf)
+
+
 @dataclass(frozen=True)
 class TrainingRun:
     """What `train` leaves: the run directory, its counters and the final actor."""
@@ -182,6 +198,10 @@ class TrainingRun:
     @property
     def policy_path(self) -> Path:
         return self.out_dir / POLICY_FILE
+
+    @property
+    def best_policy_path(self) -> Path:
+        return self.out_dir / BEST_POLICY_FILE
 
 
 def environment_of(config, scenario: Scenario, scheme: str, *, random_layout=False) -> UavMecEnv:
@@ -292,6 +312,7 @@ def train(
         wall_time_s = float(saved["wall_time_s"])
         log.load(up_to_episode=episodes_done)
         greedy_log.load(up_to_episode=episodes_done)
+        _mend_best_policy(out, greedy_log.rows, episodes_done)
     else:
         if checkpoint_path.exists() or log.path.exists():
             raise FileExistsError(
@@ -321,12 +342,14 @@ def train(
         )
         # On its own environment and the scenario's layout: no random stream is touched.
         greedy = greedy_episode(agent, scenario, scheme)
-        greedy_log.append(
-            {
-                "episode": episodes_done,
-                **_figures(greedy.evaluation, greedy.terminated, greedy.steps),
-            }
-        )
+        row = {
+            "episode": episodes_done,
+            **_figures(greedy.evaluation, greedy.terminated, greedy.steps),
+        }
+        best_before = best_greedy_cost(greedy_log.rows)
+        greedy_log.append(row)
+        if best_greedy_cost([row]) < best_before:
+            _keep_best_policy(out)
 
     bar = tqdm(
         total=config.episodes,
@@ -451,6 +474,25 @@ def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config) 
         torch.save({**common, "actor": agent.actor.state_dict()}, temporary)
 
 
+def _keep_best_policy(out: Path) -> None:
+    """The policy just saved is the best so far: copy it to best_policy.pt, atomically."""
+    with atomic_path(out / BEST_POLICY_FILE) as temporary:
+        shutil.copyfile(out / POLICY_FILE, temporary)
+
+
+def _mend_best_policy(out: Path, greedy_rows: list[dict], episodes_done: int) -> None:
+    """On resume: a run stopped between logging a new best greedy plan at its last checkpoint
+    and copying the policy has that policy in policy.pt still; copy it as the run would have."""
+    feasible = [row for row in greedy_rows if _feasible_row(row)]
+    if not feasible:
+        return
+    best = min(feasible, key=lambda row: float(row["cost"]))
+    path = out / BEST_POLICY_FILE
+    kept = int(read_saved(path, "cpu")["episodes"]) if path.exists() else None
+    if int(best["episode"]) == episodes_done and kept != episodes_done:
+        _keep_best_policy(out)
+
+
 def _check_same_run(saved: dict, scenario: Scenario, scheme: str, config: DDPGConfig) -> None:
     """A resumed run must be the run it continues (its total episodes, its device and who forms
     its gradients may change)."""
@@ -506,19 +548,29 @@ def read_saved(path: Path, device: str) -> dict:
     return saved
 
 
-def load_agent(path, device: str = "cpu") -> TrainedAgent:
-    """The actor of a run: a ``policy.pt`` or ``checkpoint.pt`` file, or a run directory.
+def load_agent(path, device: str = "cpu", *, best: bool = False) -> TrainedAgent:
+    """The actor of a run: a ``policy.pt``, ``best_policy.pt`` or ``checkpoint.pt`` file, or a
+    run directory.
 
     Parameters
     ----------
     path : str or Path
-        A ``*.pt`` file written by `train`, or the run directory (its ``policy.pt``).
+        A ``*.pt`` file written by `train`, or the run directory (its ``policy.pt``, the last
+        actor; with `best`, its ``best_policy.pt``).
     device : str
         Where to put the actor.
+    best : bool
+        For a run directory: the actor whose greedy plan was the cheapest feasible one among
+        the run's checkpoints (``best_policy.pt``), not the last one.
     """
     path = Path(path)
     if path.is_dir():
-        path = path / POLICY_FILE
+        path = path / (BEST_POLICY_FILE if best else POLICY_FILE)
+        if best and not path.exists():
+            raise FileNotFoundError(
+                f"{path.parent}: no {BEST_POLICY_FILE} (no checkpoint's greedy plan was feasible, "
+                "or the run predates it)"
+            )
     saved = read_saved(path, device)
     config = dataclasses.replace(DDPGConfig.from_dict(saved["config"]), device=device)
     scenario = Scenario(**saved["scenario"])

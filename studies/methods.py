@@ -327,16 +327,25 @@ def _decision_time_us(act, observation, repeat: int = 200) -> float:
 
 def _trained_ddpg(scenario: Scenario, scheme: str, config):
     """Train DDPG in a temporary run directory: its greedy episode, the training seconds, the
-    decision time and the training log."""
-    from drl import greedy_episode, train
+    decision time and the training log.
+
+    Under the safety layer the episode is that of the best policy (`drl.load_agent(best=True)`:
+    the cheapest greedy plan among the run's checkpoints), as SCA/BCD keeps its best iterate and
+    the stable-baselines3 peers their cheapest evaluated plan (`_CheapestPlan`); the paper's
+    unshielded agent keeps its last policy, as the paper has it.
+    """
+    from drl import greedy_episode, load_agent, train
 
     with _one_torch_thread(), tempfile.TemporaryDirectory(prefix="uavmec-ddpg-") as run_dir:
         start = time.perf_counter()
         run = train(scenario, scheme, config, run_dir, progress=False)
         training_s = time.perf_counter() - start
-        episode = greedy_episode(run.agent, scenario, scheme)
-        first = np.zeros(run.agent.actor.input_size, dtype=np.float32)
-        decision_us = _decision_time_us(run.agent.greedy_action, first)
+        agent = run.agent
+        if config.shield == "safe" and run.best_policy_path.exists():
+            agent = load_agent(run.best_policy_path)
+        episode = greedy_episode(agent, scenario, scheme)
+        first = np.zeros(agent.actor.input_size, dtype=np.float32)
+        decision_us = _decision_time_us(agent.greedy_action, first)
         log = run.log_path.read_text()
     return episode, training_s, decision_us, log
 
@@ -387,7 +396,7 @@ def _ddpg_shipped(runs_subdir: str) -> MethodFunction:
     environment it was trained in (the policy's config says whether shielded)."""
 
     def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
-        from drl import greedy_episode, load_agent
+        from drl import BEST_POLICY_FILE, greedy_episode, load_agent
 
         root = Path(settings.get("runs_dir", SHIPPED_RUNS)) / runs_subdir
         run_dir = root / f"ddpg-{scheme}-seed{seed}"
@@ -409,6 +418,8 @@ def _ddpg_shipped(runs_subdir: str) -> MethodFunction:
                     "policies run only on the paper's layout of the default scenario (use ddpg "
                     "to train)"
                 )
+            if agent.config.shield == "safe" and (run_dir / BEST_POLICY_FILE).exists():
+                agent = load_agent(run_dir, best=True)  # as `ddpg` picks its policy
             episode = greedy_episode(agent, scenario, scheme)
             first = np.zeros(agent.actor.input_size, dtype=np.float32)
             decision_us = _decision_time_us(agent.greedy_action, first)
@@ -452,12 +463,51 @@ def _on_policy_arguments(ddpg) -> dict:
     }
 
 
+def _deterministic_episode(agent, env, seed: int):
+    """The policy's deterministic episode in `env`: its exported plan and its evaluation."""
+    observation, _ = env.reset(seed=seed)
+    finished = False
+    while not finished:
+        action, _ = agent.predict(observation, deterministic=True)
+        observation, _, terminated, truncated, _ = env.step(action)
+        finished = terminated or truncated
+    return env.export_plan(), env.episode_evaluation(), observation
+
+
+def _cheapest_plan_callback(env, seed: int, every_episodes: int):
+    """A stable-baselines3 callback that, every `every_episodes` training episodes, plays the
+    policy's deterministic episode in `env` (not the training environment) and keeps the
+    cheapest feasible plan: the model selection DDPG's checkpoints make (`best_policy.pt`)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CheapestPlan(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.episodes = 0
+            self.best = None  # (cost, plan)
+
+        def consider(self) -> None:
+            plan, evaluation, _ = _deterministic_episode(self.model, env, seed)
+            if evaluation.feasible and (self.best is None or evaluation.cost < self.best[0]):
+                self.best = (evaluation.cost, plan)
+
+        def _on_step(self) -> bool:
+            for done in self.locals["dones"]:
+                self.episodes += int(done)
+                if done and self.episodes % every_episodes == 0:
+                    self.consider()
+            return True
+
+    return CheapestPlan()
+
+
 def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) -> MethodFunction:
     """A stable-baselines3 algorithm trained on uavmec's environment for ``timesteps`` steps.
 
     `arguments` gives the algorithm's keyword arguments from DDPG's configuration; the settings
     are ``timesteps``, optionally ``max_slots`` (the environment's time limit) and any name of
-    `arguments`. The plan is the trained policy's deterministic episode.
+    `arguments`. The plan is the cheapest feasible one among the policy's deterministic episodes
+    every `DDPGConfig.checkpoint_every` training episodes and at the end (DDPG's rule).
     """
 
     def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
@@ -485,20 +535,19 @@ def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) 
                 "the last rollout would run past the step budget"
             )
         env = UavMecEnv(scenario, scheme, **limit)
+        judge = UavMecEnv(scenario, scheme, **limit)
+        cheapest = _cheapest_plan_callback(judge, seed, DDPGConfig().checkpoint_every)
         with _one_torch_thread():
             agent = getattr(stable_baselines3, algorithm)(
                 "MlpPolicy", env, **chosen, seed=seed, device="cpu", verbose=0
             )
             start = time.perf_counter()
-            agent.learn(total_timesteps=timesteps)
+            agent.learn(total_timesteps=timesteps, callback=cheapest)
+            cheapest.consider()  # the final policy, as DDPG's last checkpoint
             training_s = time.perf_counter() - start
-            observation, _ = env.reset(seed=seed)
-            finished = False
-            while not finished:
-                action, _ = agent.predict(observation, deterministic=True)
-                observation, _, terminated, truncated, _ = env.step(action)
-                finished = terminated or truncated
-            plan = env.export_plan()
+            plan, _, observation = _deterministic_episode(agent, judge, seed)
+            if cheapest.best is not None:
+                plan = cheapest.best[1]
             decision_us = _decision_time_us(
                 lambda o: agent.predict(o, deterministic=True), observation
             )

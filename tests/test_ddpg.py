@@ -365,6 +365,54 @@ def test_load_agent_from_a_policy_a_checkpoint_or_a_run(small, tmp_path):
         load_agent(tmp_path / "other.pt")
 
 
+def test_the_best_policy_is_the_cheapest_feasible_greedy_checkpoint(small, tmp_path):
+    config = quick_config(episodes=12, checkpoint_every=1, max_slots=40)
+    run = train(small, "noma", config, tmp_path, progress=False)
+    greedy = read_log(tmp_path, GREEDY_LOG_FILE)
+    feasible = greedy[
+        (greedy["unfinished_bits"] == 0.0) & (greedy.filter(like="violations_") == 0).all(axis=1)
+    ]
+    assert len(feasible) >= 2  # under the layer every greedy plan is feasible
+    cheapest = feasible.loc[feasible["cost"].idxmin()]
+    best = load_agent(tmp_path, best=True)
+    assert best.episodes == cheapest["episode"]
+    assert greedy_episode(best).evaluation.cost == cheapest["cost"]
+    assert drl.best_greedy_cost(greedy.to_dict("records")) == cheapest["cost"]
+    # The last checkpoint's greedy plan is the run's last row, and never cheaper than the best.
+    assert greedy_episode(run.agent).evaluation.cost == greedy["cost"].iloc[-1] >= cheapest["cost"]
+
+
+def test_a_resumed_run_keeps_the_best_policy_it_had_not_copied(small, tmp_path):
+    """Stopped between logging a new best greedy plan and copying its policy: resuming copies it."""
+    config = quick_config(episodes=4, checkpoint_every=1, max_slots=40)
+    train(small, "noma", config, tmp_path / "whole", progress=False)
+    greedy = read_log(tmp_path / "whole", GREEDY_LOG_FILE)
+    best_episode = int(greedy.loc[greedy["cost"].idxmin(), "episode"])
+
+    def stop_at_best(row):
+        if row["episode"] == best_episode:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        train(small, "noma", config, tmp_path / "cut", progress=False, callback=stop_at_best)
+    (tmp_path / "cut" / drl.BEST_POLICY_FILE).unlink()  # as if stopped before the copy
+    train(small, "noma", config, tmp_path / "cut", resume=True, progress=False)
+    kept = load_agent(tmp_path / "cut", best=True)
+    assert kept.episodes == best_episode
+    assert_array_equal(
+        greedy_plan(kept).positions_m,
+        greedy_plan(load_agent(tmp_path / "whole", best=True)).positions_m,
+    )
+
+
+def test_load_agent_best_names_a_run_without_one(small, tmp_path):
+    config = quick_config(episodes=2, shield="none")
+    train(small, "noma", config, tmp_path, progress=False)
+    (tmp_path / drl.BEST_POLICY_FILE).unlink(missing_ok=True)
+    with pytest.raises(FileNotFoundError, match=r"no best_policy\.pt"):
+        load_agent(tmp_path, best=True)
+
+
 def test_learning_lowers_the_cost_on_a_reduced_problem(small, tmp_path):
     """Three seeds of 50 short episodes: the greedy policy's cost falls below the untrained's."""
     config = DDPGConfig(episodes=50, max_slots=40, checkpoint_every=50)

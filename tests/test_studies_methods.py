@@ -275,3 +275,41 @@ def test_a_missing_dependency_names_its_extra(toy_method):
         }
     finally:
         unregister_method("needs-extra")
+
+
+def test_the_peers_keep_their_cheapest_feasible_evaluated_plan():
+    """The stable-baselines3 peers' model selection, as DDPG's best_policy.pt: every
+    `every_episodes` training episodes the deterministic episode is judged, the cheapest kept."""
+    import numpy as np
+
+    from drl import UavMecEnv, action_size
+    from model.evaluate import evaluate
+    from studies.methods import _cheapest_plan_callback, _deterministic_episode
+
+    scenario = Scenario()
+    levels = [0.9, 0.2, 0.6, 0.4]  # one constant action per evaluated policy
+
+    class ConstantPolicies:
+        level = levels[0]
+
+        def predict(self, observation, deterministic):
+            return np.full(action_size(scenario.num_users), self.level, np.float32), None
+
+    env = UavMecEnv(scenario, "noma", max_slots=40)
+    callback = _cheapest_plan_callback(env, seed=0, every_episodes=2)
+    callback.model = ConstantPolicies()
+    costs = []
+    for level in levels:
+        callback.model.level = level
+        for done in (False, True, False, True):  # two training episodes per evaluation
+            callback.locals = {"dones": [done]}
+            assert callback._on_step()
+        plan = callback.best[1]
+        costs.append(evaluate(scenario, plan, "noma").cost)
+    # The kept plan's cost is the running minimum, and each kept plan is feasible.
+    judged = []
+    for level in levels:
+        callback.model.level = level
+        judged.append(_deterministic_episode(callback.model, env, 0)[1].cost)
+    assert costs == list(np.minimum.accumulate(judged))
+    assert len(set(judged)) == len(judged)  # the levels give distinct plans

@@ -450,6 +450,12 @@ def study_security(study_dir, samples, seed, out_dir) -> None:
     show_default=True,
     help="The safety layer (every plan feasible), or none: the paper's agent.",
 )
+@click.option(
+    "--shaping/--no-shaping",
+    default=None,
+    help="Under the layer, credit each slot with the local cost it saves (potential-based "
+    "reward shaping; default: DDPGConfig's).",
+)
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option(
     "--threads",
@@ -467,6 +473,7 @@ def train_command(
     out_dir: Path | None,
     resume: bool,
     shield: str,
+    shaping: bool | None,
     device: str,
     threads: int | None,
 ) -> None:
@@ -478,7 +485,14 @@ def train_command(
 
     import torch
 
-    from drl import DDPGConfig, TrainingDivergedError, greedy_plan, run_settings, train
+    from drl import (
+        DDPGConfig,
+        TrainingDivergedError,
+        greedy_plan,
+        load_agent,
+        run_settings,
+        train,
+    )
 
     if device == "cuda" and not torch.cuda.is_available():
         raise click.ClickException("--device cuda: no CUDA device is available here")
@@ -499,6 +513,7 @@ def train_command(
                 episodes=config.episodes if episodes is None else episodes,
                 seed=seed if given["seed"] else config.seed,
                 shield=shield if given["shield"] else config.shield,
+                reward_shaping=config.reward_shaping if shaping is None else shaping,
                 device=device,
             )
         else:
@@ -507,6 +522,11 @@ def train_command(
                 episodes=DDPGConfig().episodes if episodes is None else episodes,
                 seed=seed,
                 shield=shield,
+                reward_shaping=(
+                    (shield == "safe" and DDPGConfig().reward_shaping)
+                    if shaping is None
+                    else shaping
+                ),
                 device=device,
             )
         run = train(resolved, scheme, config, out, resume=resume)
@@ -518,6 +538,16 @@ def train_command(
     )
     plan = greedy_plan(run.agent)
     click.echo(format_evaluation(evaluate(resolved, plan, scheme), resolved, "greedy policy"))
+    if run.best_policy_path.exists():
+        best = load_agent(run.best_policy_path)
+        plan = greedy_plan(best)
+        click.echo(
+            format_evaluation(
+                evaluate(resolved, plan, scheme),
+                resolved,
+                f"best greedy policy (episode {best.episodes}, {run.best_policy_path.name})",
+            )
+        )
 
 
 @main.command("rollout")
