@@ -183,17 +183,22 @@ def secure_powers(
     # [l, k]: k is decoded after l at S, so k's power interferes with l's signal.
     interferes = sic_decoded_after(gain_to_uav) if scheme == "noma" else None
     power = np.array(tx_power_w, dtype=float)
+    rates = None  # the rates at `power`, where a pass has them already
     for _ in range(max_secrecy_passes(s.num_users)):
-        rates = slot_rates(s, layout_, gain_to_uav, power, scheme=scheme, decoded_after=interferes)
+        if rates is None:
+            rates = slot_rates(
+                s, layout_, gain_to_uav, power, scheme=scheme, decoded_after=interferes
+            )
         sending = power > 0.0
         shortfall = secrecy_shortfall_bps(rates.secrecy_bps, s) * sending
         if not shortfall.any():
             return power, rates
-        user = int(np.argmax(shortfall))
+        user = int(shortfall.argmax())
+        # The user's own least power only: the closed form is elementwise.
         least = least_secure_power_w(
-            rates.sinr_at_uav, rates.sinr_at_eve, power, s.min_secrecy_rate_bps,
-            s.bandwidth_hz, share,
-        )[user]  # fmt: skip
+            rates.sinr_at_uav[user], rates.sinr_at_eve[user], power[user],
+            s.min_secrecy_rate_bps, s.bandwidth_hz, share,
+        )  # fmt: skip
         # A raise must raise: were a user insecure at its own least power by rounding, it is
         # silenced rather than raised again (which keeps the pass bound).
         if power[user] < least <= s.max_tx_power_w:
@@ -203,15 +208,16 @@ def secure_powers(
             if interferes is not None:
                 exposed &= interferes[:, user]
             if not exposed.any():
-                power = trial
+                power, rates = trial, None
                 continue
             trial_rates = slot_rates(
                 s, layout_, gain_to_uav, trial, scheme=scheme, decoded_after=interferes
             )
             if (secrecy_shortfall_bps(trial_rates.secrecy_bps[exposed], s) == 0.0).all():
-                power = trial
+                power, rates = trial, trial_rates
                 continue
         power[user] = 0.0
+        rates = None
     raise AssertionError("secure_powers: no fixed point within the proven number of passes")
 
 
