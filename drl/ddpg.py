@@ -90,9 +90,10 @@ class DDPGConfig:
     the layer played (see the README's "Learning under the layer")."""
     intervention_penalty: float = 0.0
     """Reward charged per change the layer makes (a user raised or silenced, a step moved)."""
-    reward_shaping: bool = False
+    reward_shaping: bool | None = None
     """Under the layer, shape the reward by the potential -(the cost of finishing locally),
-    discounted by `gamma` (`drl.env.UavMecEnv`'s `shaping_discount`; chosen, not the paper's)."""
+    discounted by `gamma` (`drl.env.UavMecEnv`'s `shaping_discount`; chosen, not the paper's:
+    see the README's "Learning under the layer"). None: on with the layer, off without it."""
     backward: str = "manual"
     """Who forms the networks' gradients: "manual", their hand-written backward pass (faster),
     or "autograd", the reference (see `drl.networks`); the same to float rounding."""
@@ -116,6 +117,8 @@ class DDPGConfig:
             raise ValueError(
                 f"DDPGConfig.intervention_penalty = {self.intervention_penalty!r}; allowed: >= 0"
             )
+        if self.reward_shaping is None:
+            object.__setattr__(self, "reward_shaping", self.shield == "safe")
         if self.reward_shaping and self.shield != "safe":
             raise ValueError("DDPGConfig.reward_shaping needs shield = 'safe'")
         if self.backward not in BACKWARDS:
@@ -136,8 +139,9 @@ class DDPGConfig:
         unknown = sorted(set(values) - known)
         if unknown:
             raise ValueError(f"unknown DDPGConfig field(s): {', '.join(unknown)}")
-        # A run saved before the safety layer existed trained without it.
-        return cls(**{"shield": "none", **values})
+        # A run saved before the safety layer existed trained without it, and one saved before
+        # the shaping existed without that.
+        return cls(**{"shield": "none", "reward_shaping": False, **values})
 
 
 def noise_scale(config: DDPGConfig, episode: int) -> float:

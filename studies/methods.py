@@ -513,7 +513,8 @@ def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) 
     def run(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
         import stable_baselines3
 
-        from drl import DDPGConfig, UavMecEnv
+        from drl import DDPGConfig
+        from drl.runs import environment_of
 
         settings = dict(settings)
         timesteps = settings.pop("timesteps", None)
@@ -534,8 +535,10 @@ def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) 
                 f"{algorithm}: timesteps = {timesteps} is not a multiple of n_steps = {rollout}; "
                 "the last rollout would run past the step budget"
             )
-        env = UavMecEnv(scenario, scheme, **limit)
-        judge = UavMecEnv(scenario, scheme, **limit)
+        # DDPG's environment (the layer and its reward shaping), with the peer's time limit.
+        ddpg = DDPGConfig(**limit)
+        env = environment_of(ddpg, scenario, scheme)
+        judge = environment_of(ddpg, scenario, scheme)
         cheapest = _cheapest_plan_callback(judge, seed, DDPGConfig().checkpoint_every)
         with _one_torch_thread():
             agent = getattr(stable_baselines3, algorithm)(
