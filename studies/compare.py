@@ -15,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 
 from model.scenario import Scenario
+from studies.bounds import with_lower_bounds
 from studies.grid import Cell, run_study
 from studies.methods import (
     METHODS,
@@ -131,7 +132,7 @@ def run_compare(
         progress=progress,
         description="compare",
     )
-    runs = pd.DataFrame(rows)
+    runs = with_lower_bounds(pd.DataFrame(rows), cells, scenario)
     summary = summarize_runs(runs)
     write_csv(runs, Path(study) / "runs.csv")
     write_csv(summary, Path(study) / "summary.csv")

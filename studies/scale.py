@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 from model.scenario import Scenario
+from studies.bounds import with_lower_bounds
 from studies.figures import plot_lines, save_figure
 from studies.grid import Cell, run_study
 from studies.methods import require_methods, run_cell, schemes_of
@@ -52,8 +53,9 @@ def scale_cells(preset: str, methods, scheme: str = "noma") -> list[Cell]:
 
 
 def _draw(study: Path, runs: pd.DataFrame) -> None:
-    """Cost and runtime against K and against the budget; hollow where a run is infeasible. A
-    method that found no plan has no point: its time to give up is no solve time."""
+    """Cost and runtime against K and against the budget, the cost beside the certified lower
+    bound; hollow where a run is infeasible. A method that found no plan has no point: its time
+    to give up is no solve time."""
     found = runs.get("no_plan", pd.Series("", index=runs.index)).fillna("").astype(str) == ""
     runs = runs.assign(plotted_time_s=runs["solve_time_s"].where(found))
     figure, axes = plt.subplots(2, 2, figsize=(10, 7))
@@ -64,6 +66,9 @@ def _draw(study: Path, runs: pd.DataFrame) -> None:
         sweep = runs.dropna(subset=[column])
         sweep = sweep.assign(x=sweep[column] / unit)
         plot_lines(cost_axis, sweep, "x", "cost", ("method",), str)
+        if "lower_bound" in sweep:
+            bound = sweep.groupby("x")["lower_bound"].min()
+            cost_axis.plot(bound.index, bound.to_numpy(), "k--", label="lower bound")
         plot_lines(time_axis, sweep, "x", "plotted_time_s", ("method",), str)
         label = "users K" if column == "num_users" else "UAV energy budget (kJ)"
         cost_axis.set(xlabel=label, ylabel="average cost U_c", yscale="log")
@@ -88,11 +93,12 @@ def run_scale(
     scenario = Scenario() if scenario is None else scenario
     require_methods(methods)
     config = {"study": "scale", "preset": preset, "methods": method_settings(preset, methods)}
+    cells = scale_cells(preset, methods)
     study, rows = run_study(
         out_dir,
         scenario,
         config,
-        scale_cells(preset, methods),
+        cells,
         run_cell,
         workers=workers,
         backend=backend,
@@ -100,7 +106,7 @@ def run_scale(
         progress=progress,
         description="scale",
     )
-    runs = pd.DataFrame(rows)
+    runs = with_lower_bounds(pd.DataFrame(rows), cells, scenario)
     _draw(study, runs)
     write_csv(runs, study / "scale.csv")
     echo(f"wrote {study / 'scale.csv'} and {study / 'scale.png'}")

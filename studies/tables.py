@@ -56,7 +56,9 @@ def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFra
     `cost_ratio_to_best` divides each group's mean cost by the lowest mean cost among the groups
     whose every run is feasible (infeasible runs leave data unfinished or break a constraint, so
     their cost is no achievement); `feasible_runs` says how many of the `runs` were feasible and
-    `no_plan_runs` how many handed over no plan at all (left out of every mean).
+    `no_plan_runs` how many handed over no plan at all (left out of every mean). Where the runs
+    carry ``gap_to_bound`` (`studies.bounds.with_lower_bounds`), `gap_to_bound_mean` is its mean
+    over the group's feasible runs.
     """
     rows = []
     violation_columns = [c for c in runs.columns if c.startswith("violations_")]
@@ -74,6 +76,12 @@ def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFra
         # min_count keeps a run without a plan out of the mean instead of counting it as 0.
         per_run = members[violation_columns].sum(axis=1, min_count=1)
         row["violation_slots_mean"] = float(per_run.mean())
+        if "gap_to_bound" in members:
+            # Over the feasible runs only: an infeasible run has no gap (studies.bounds).
+            gaps = members["gap_to_bound"].to_numpy(dtype=float)
+            row["gap_to_bound_mean"] = (
+                float(gaps[~np.isnan(gaps)].mean()) if (~np.isnan(gaps)).any() else math.nan
+            )
         rows.append(row)
     summary = pd.DataFrame(rows)
     feasible = summary["feasible_runs"] == summary["runs"]
@@ -82,13 +90,18 @@ def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFra
     return summary
 
 
+def _gap_text(gap: float) -> str:
+    """The mean gap to the lower bound as a percentage; "-" without a feasible run."""
+    return f" {'-':>7}" if math.isnan(gap) else f" {100.0 * gap:>6.1f}%"
+
+
 def format_table(summary: pd.DataFrame) -> str:
     """The summary as a readable fixed-width table."""
     width = max([14, *(len(str(name)) for name in summary["method"])])
     lines = [
         f"{'method':<{width}} {'scheme':<6} {'runs':>4} {'feasible':>8} {'cost mean':>10} "
         f"{'95% CI':>21} {'x best':>7} {'delay s':>9} {'energy J':>9} {'viol.':>6} "
-        f"{'solve s':>9}"
+        f"{'solve s':>9}" + (f" {'gap':>7}" if "gap_to_bound_mean" in summary else "")
     ]
     for row in summary.itertuples(index=False):
         ci = (
@@ -101,6 +114,7 @@ def format_table(summary: pd.DataFrame) -> str:
             f"{row.cost_mean:>10.4g} {ci:>21} {row.cost_ratio_to_best:>7.3g} "
             f"{row.delay_s_mean:>9.4g} {row.energy_J_mean:>9.4g} "
             f"{row.violation_slots_mean:>6.3g} {row.solve_time_s_mean:>9.3g}"
+            + (_gap_text(row.gap_to_bound_mean) if "gap_to_bound_mean" in summary else "")
         )
     if "no_plan_runs" in summary:
         for row in summary[summary["no_plan_runs"] > 0].itertuples(index=False):

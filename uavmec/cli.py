@@ -572,6 +572,34 @@ def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) 
     click.echo(format_evaluation(evaluate(resolved, plan, agent.scheme), resolved, str(output)))
 
 
+# --- bound ------------------------------------------------------------------------------------
+@main.command("bound")
+@SCENARIO_OPTION
+@SCHEME_OPTION
+@click.option("--json", "as_json", is_flag=True, help="Print the bound and its parts as JSON.")
+def bound_command(scenario_file: Path | None, scheme: str, as_json: bool) -> None:
+    """A certified lower bound on the cost U_c of every feasible plan (docs/lower-bound.md):
+    its value, its delay and energy parts, the steps they rest on and the time it took."""
+    from solvers.bound import lower_bound
+
+    resolved = read_scenario(scenario_file)
+    bound = lower_bound(resolved, scheme)
+    if as_json:
+        click.echo(json.dumps(bound.to_dict(), indent=2))
+        return
+    lines = [
+        f"lower bound on U_c, scheme {scheme}: {bound.value:.6g}",
+        f"  delay part   {bound.delay_part:.6g} (T_c >= {bound.delay_s:.6g} s)",
+        f"  energy part  {bound.energy_part:.6g}",
+        f"  argument     {bound.method}, completion order {' '.join(map(str, bound.order))}",
+        f"  time         {bound.seconds:.3g} s",
+    ]
+    for part, steps in bound.arguments.items():
+        lines.append(f"  {part} part rests on:")
+        lines += [f"    - {step}" for step in steps]
+    click.echo("\n".join(lines))
+
+
 # --- optimize ---------------------------------------------------------------------------------
 @main.command("optimize")
 @SCENARIO_OPTION

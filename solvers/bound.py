@@ -1,0 +1,1011 @@
+"""A certified lower bound on the cost U_c of every feasible plan (issue 11).
+
+`lower_bound(scenario, scheme)` returns a number that no plan P1 allows can beat: every plan
+that `model.evaluate` finds feasible (every constraint met in every slot, no data left) costs
+at least `Bound.value`, whatever its trajectory, powers, CPU frequencies and SIC order. It is
+built from relaxations only; each step below says what it gives up. docs/lower-bound.md writes
+the same argument out with its inequalities.
+
+Units inside: bits per slot for rates (`offloaded_bits` of a rate), slots for delay, SI at the
+boundary. K users, slot length delta, task L per user, L' = L - FINISHED_BELOW_BITS (a user
+with less than a bit left has finished).
+
+The argument
+------------
+(A1) **Positions.** q_S(0) is the scenario's start (within `START_TOLERANCE_M`); each step is at
+     most V_max delta (eq:1a, up to `FEASIBILITY_RTOL`), so in slot n the UAV is within
+     n V_max delta of q_S(0); from slot 1 on its altitude is in [Z_min, Z_max] (eq:1d) and it
+     keeps d_min from the eavesdropper's disk (eq:1b, MODEL.md rule 6). The horizontal plane is
+     cut into the box B spanned by the users and q_S(0); a position outside B is worth no more
+     than the point of B's rim it clamps to (that point is nearer every user horizontally and
+     no farther from q_S(0), so it is reachable no later), which is why rim cells take their
+     elevation bound down to 0 degrees. B x [Z_min, Z_max] is cut into cells; a cell is
+     reachable from the first slot n at which its nearest point is within n V_max delta.
+(A2) **Channel ceilings.** The gain of eq. (ChannelGain) from a user to any point of a cell is
+     at most the gain at the cell's least 3-D distance with the least excess path loss over the
+     cell's elevations (free-space loss grows with distance, the excess is monotone in the
+     elevation): `cell_gain_ceiling`. No position assumption about E or the SIC order is made
+     here.
+(A3) **Eavesdropper.** R^ub_{k,E} of the model is at least its value with every user that
+     counts as interference at E (`weaker_everywhere`) sending at P_max: interference only
+     lowers E's rate, and no other user is ever counted.
+(A4) **What a slot can deliver.** In one slot at one cell, for every set T of users,
+     NOMA: sum_{k in T} L^off_k <= delta [B log2(1 + sum_{k in T'} h_k p_k / sigma^2)
+     - sum_{k in T'} R^ub_{k,E}] for the subset T' of T with a positive secrecy rate (the SIC
+     rates of any subset of the transmitters sum to at most their own multiple-access
+     capacity, whatever the decoding order); with E's rates bounded by (A3) the right-hand
+     side is a concave function of the powers minus a separable concave one, and its maximum
+     over [0, P_max]^T' lies at a vertex (`vertex_sum_ceiling_bits`): sending at 0 or P_max.
+     TDMA: each user has its own 1/K share, so sum_{k in T} L^off_k <= sum_{k in T} c_k with
+     c_k the user's secrecy ceiling at P_max. Both: the UAV's CPU caps the credited bits,
+     sum_k L^off_k <= F_S^max delta / C_S (eq. (Lkoff)); local computing adds at most
+     delta F_max / C_k per user (eq. (L_local)). Any vector x in this polytope satisfies
+     sum_k w_k x_k <= sum_j (w_(j) - w_(j+1)) f(T_j) for weights w >= 0 sorted in decreasing
+     order and T_j the j users of largest weight (`weighted_capacity`).
+(A5) **Endurance.** Each serving slot costs at least delta min_v P_v(v) of flight energy
+     (`least_propulsion_power_w`, certified on intervals of speed) and the mission may not
+     spend more than E_S^max - E_S^min (eq. (ESN)), so nothing is offloaded from slot
+     M = floor(budget / (delta min P_v)) on.
+(A6) **Makespans.** For a set S of users and weights w >= 0, the last of S to finish needs n
+     slots with sum_{m<n} h_m(w) >= sum_{k in S} w_k L', h_m(w) the largest weighted delivery
+     (A4) over the cells reachable in slot m (A1, A5): `makespan_slots`.
+(A7) **Completion order.** With the users sorted by completion, the i-th completion is no
+     earlier than the makespan of the first i users (A6) or of any subset of them:
+     sum_k n_k >= sum_i T(P_i) for the prefixes P_i of the order (the chain bound).
+     For a fixed order with suffix sets A_1 = all, ..., A_K = {last}, and any weights
+     lambda >= 0, sum_k n_k = sum_m |A(m)| >= lambda . L' + sum_m (|A(m)| - h_m(lambda|A(m)))
+     because every user receives L' while it is active; with lambda scaled so that every term
+     is >= 0 once the whole box is reachable, each term is bounded below by the least over the
+     sets that can be active in slot m (A_i only from slot T(P_i) on). The order is unknown:
+     the bound is the least over all K! orders (or the chain bound alone, where K! exceeds
+     `max_orders`). Each order's lambda comes from a cutting-plane LP on a coarse grid (a
+     heuristic: any lambda is valid) and is then certified on the fine grid.
+(A8) **Whole slots.** Delay counts whole slots a user starts with data (MODEL.md rule 5), so
+     each makespan is rounded up to an integer number of slots.
+(A9) **Energy.** A user can save energy by computing slowly and sending at low power, so
+     energy alone has no useful lower bound; it is priced against delay instead. In units of
+     K U_c, alpha = w_2 c_T delta per user-slot and beta = w_1 c_E per joule, A7 becomes
+     alpha sum_k n_k + beta E_c >= lambda . L' + sum_m (alpha |A(m)| - g_m(lambda|A(m))) with
+     g_m the largest value a slot can reach net of the energy it costs (`_energy_capacity`:
+     closed-form optima of each user's rate less its transmit and computing energy, the NOMA
+     sum rate's power, and their least). The delay-only weights are scaled up by the largest
+     s that keeps every term >= 0; the excess over the delay-only bound is the energy part.
+
+Parts: `Bound.delay_part` is a bound on the delay cost w_2 c_T T_c / K of every feasible plan
+on its own; `Bound.energy_part` is what pricing energy adds to it, so the sum (`Bound.value`)
+bounds U_c. Neither part is a bound on the energy cost on its own.
+
+What limits tightness: the convexified slot (A4, A7): a slot's delivery is bounded by its best
+cell and powers independently of the others, so the bound is in effect the best sequential
+schedule, each user served at its ceiling, with no price for the powers and positions that
+serve one user while hurting another (NOMA interference at the UAV) and almost none for
+travel; see docs/lower-bound.md for the measured contributions.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linprog
+
+from model.channel import channel_gain, distance_m, elevation_deg, mean_path_loss_db
+from model.computing import (
+    FINISHED_BELOW_BITS,
+    local_bits,
+    local_energy_j,
+    offloaded_bits,
+    transmit_energy_j,
+)
+from model.geometry import distance_to_disk_m
+from model.plan import START_TOLERANCE_M
+from model.propulsion import blade_power_w, induced_power_w, parasite_power_w
+from model.rates import eve_channels, eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sinr
+from model.transition import FEASIBILITY_RTOL, check_scheme, time_share
+
+__all__ = [
+    "Bound",
+    "cell_gain_ceiling",
+    "least_propulsion_power_w",
+    "lower_bound",
+    "vertex_sum_ceiling_bits",
+    "weighted_capacity",
+]
+
+# Every tolerance the model grants a feasible plan (FEASIBILITY_RTOL on each bound,
+# START_TOLERANCE_M on q_S(0)) is widened by these margins, and every ceiling is inflated by
+# CEILING_RTOL, so that floating-point rounding can only loosen the bound, never break it.
+RELAXED_RTOL = 10.0 * FEASIBILITY_RTOL
+START_SLACK_M = 2.0 * math.sqrt(3.0) * START_TOLERANCE_M
+CEILING_RTOL = 1e-9
+
+# The fine grid of the certificate and the coarse grid of the heuristic LPs. [m]
+DEFAULT_CELL_M = 5.0
+DEFAULT_LAYER_M = 2.5
+COARSE_FACTOR = 2.0
+# A grid holds at most this many (cell, subset) values; beyond it cells are made coarser.
+MAX_TABLE_ENTRIES = 3_000_000
+# Orders enumerated at most (K! for K users); beyond, the chain bound alone is used.
+DEFAULT_MAX_ORDERS = 120
+# Intervals of speed in the certified minimum of the propulsion power.
+SPEED_INTERVALS = 4000
+# Cutting planes: rounds at most, cuts added per set and round, violation accepted.
+CUT_ROUNDS = 40
+CUTS_PER_ROUND = 3
+CUT_TOLERANCE = 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class Bound:
+    """A lower bound on U_c valid for every feasible plan, with its parts and its argument.
+
+    ``value = delay_part + energy_part``, both in the cost's units: ``delay_part`` is
+    w_2 c_T delay_s / K, itself a lower bound on the delay term of eq. (AverCost) of every
+    feasible plan; ``energy_part`` is what pricing energy against delay adds (step A9), so only
+    the sum bounds U_c (no plan's energy term alone need exceed it).
+    """
+
+    value: float  # the bound on U_c
+    delay_part: float  # w_2 c_T delay_s / K: a bound on the delay term alone
+    energy_part: float  # what pricing energy adds (A9); value - delay_part
+    delay_s: float  # lower bound on T_c, the users' delay summed over users [s]
+    user_delay_s: np.ndarray  # (K,) each user's own least delay (alone, A6 with S = {k}) [s]
+    scheme: str
+    arguments: dict[str, tuple[str, ...]]  # part -> the steps it rests on
+    method: str  # "orders" (A7 over every order) or "chain" (A7's chain bound alone)
+    order: tuple[int, ...]  # the completion order (users from 1) attaining the least bound
+    chain_delay_s: float  # the chain bound on T_c (A7), <= delay_s
+    serving_slots_max: int  # M of (A5)
+    cells: int  # cells of the fine grid
+    seconds: float  # wall time of the call [s]
+    details: dict = field(default_factory=dict, repr=False)
+
+    def to_dict(self) -> dict:
+        """Plain numbers for JSON; `lower_bound` at the top level."""
+        return {
+            "lower_bound": self.value,
+            "scheme": self.scheme,
+            "delay_part": self.delay_part,
+            "energy_part": self.energy_part,
+            "delay_s": self.delay_s,
+            "user_delay_s": self.user_delay_s.tolist(),
+            "method": self.method,
+            "order": list(self.order),
+            "chain_delay_s": self.chain_delay_s,
+            "serving_slots_max": self.serving_slots_max,
+            "cells": self.cells,
+            "arguments": {part: list(steps) for part, steps in self.arguments.items()},
+            "seconds": self.seconds,
+        }
+
+
+ARGUMENTS = {
+    "delay": (
+        "A1 reach: slot n within n V_max delta of q_S(0), altitude box, d_min from the disk",
+        "A2 gain ceiling per cell: least distance, least excess loss over its elevations",
+        "A3 eavesdropper rate at least its value with every counted interferer at P_max",
+        "A4 per slot: NOMA multiple-access sum rate at vertex powers / TDMA time shares, "
+        "UAV CPU cap, local computing at F_max",
+        "A5 endurance: no offloading after budget / (delta min P_v) slots",
+        "A6 makespan of each set of users by weighted capacity",
+        "A7 completion order: chain of prefix makespans; Lagrangian bound per order, "
+        "least over all orders",
+        "A8 whole slots: makespans rounded up",
+    ),
+    "energy": (
+        "A9 energy priced against delay: weights scaled while each slot's value net of its "
+        "least energy (closed-form power and CPU optima) stays below its delay cost",
+    ),
+}
+
+
+# --- physics helpers (the model's functions, evaluated at the bounds of a cell) ------------------
+def cell_gain_ceiling(scenario, users_xy_m, low_m, high_m, rim=None):
+    """Upper bound of the ground-to-air gain h_{k,S} over each cell of a grid. [1]
+
+    A helper of the bound, not of the model: the model's (Avepthloss) evaluated at the cell's
+    least 3-D distance and at the elevation of least excess loss. The free-space term grows
+    with the distance, and the excess P_LoS (eta_LoS - eta_NLoS) + eta_NLoS is monotone in the
+    elevation (P_LoS is), so its least value over the cell's elevation range is at one end of
+    it. A rim cell (`rim`) stands for every point outside the box that clamps into it (step
+    A1), whose elevation may be anything down to 0.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    users_xy_m : array_like
+        (K, 2) user positions. [m]
+    low_m, high_m : array_like
+        (M, 3) lower and upper corners of the cells. [m]
+    rim : array_like of bool, optional
+        (M,) cells on the rim of the box.
+
+    Returns
+    -------
+    numpy.ndarray
+        (M, K) gain ceilings. [1]
+    """
+    users = np.asarray(users_xy_m, dtype=float)
+    low = np.asarray(low_m, dtype=float)
+    high = np.asarray(high_m, dtype=float)
+    ux, uy = users[:, 0], users[:, 1]
+    x0, x1 = low[:, 0:1], high[:, 0:1]
+    y0, y1 = low[:, 1:2], high[:, 1:2]
+    near_x = np.maximum(np.maximum(x0 - ux, ux - x1), 0.0)
+    near_y = np.maximum(np.maximum(y0 - uy, uy - y1), 0.0)
+    far_x = np.maximum(np.abs(ux - x0), np.abs(ux - x1))
+    far_y = np.maximum(np.abs(uy - y0), np.abs(uy - y1))
+    near_m, far_m = np.hypot(near_x, near_y), np.hypot(far_x, far_y)
+    z_low, z_high = np.maximum(low[:, 2:3], 0.0), high[:, 2:3]
+    least_distance = distance_m(near_m, z_low)
+    low_elevation = elevation_deg(far_m, z_low)
+    if rim is not None:
+        low_elevation = np.where(np.asarray(rim)[:, None], 0.0, low_elevation)
+    high_elevation = elevation_deg(near_m, z_high)
+    s = scenario
+    constants = (
+        s.carrier_hz,
+        s.los_excess_loss_db,
+        s.nlos_excess_loss_db,
+        s.los_env_a,
+        s.los_env_b,
+    )
+    least_loss_db = np.minimum(
+        mean_path_loss_db(least_distance, low_elevation, *constants),
+        mean_path_loss_db(least_distance, high_elevation, *constants),
+    )
+    return channel_gain(least_loss_db) * (1.0 + CEILING_RTOL)
+
+
+def vertex_sum_ceiling_bits(snr_at_uav, rate_at_eve_bps, bandwidth_hz, slot_s):
+    """Bits a set of NOMA users can offload together in a slot, for every set (step A4).
+
+    For a set T, the largest over powers in [0, P_max]^T of delta [B log2(1 + sum_T snr_k t_k)
+    - sum_T R_{k,E}(t_k)] with R_{k,E} concave in t_k: along a direction that keeps
+    sum snr_k t_k fixed the first term is constant and minus the second is convex, so the
+    maximum is where all but one t_k are 0 or 1, and along the last one the derivative has a
+    constant sign; hence the maximum is at a vertex, every user at 0 or P_max. Then the
+    largest over the subsets of T (a user with no positive secrecy rate offloads nothing).
+
+    Parameters
+    ----------
+    snr_at_uav : array_like
+        (..., K) received SNR h_k P_max / sigma_S^2 of each user (ceilings). [1]
+    rate_at_eve_bps : array_like
+        (K,) lower bound of R^ub_{k,E} at P_max (step A3). [bit/s]
+    bandwidth_hz, slot_s : float
+
+    Returns
+    -------
+    numpy.ndarray
+        (..., 2^K) the ceiling for each set, indexed by its bit mask (bit k = user k). [bit]
+    """
+    snr = np.asarray(snr_at_uav, dtype=float)
+    k = snr.shape[-1]
+    member = _subset_masks(k).astype(float)
+    total_rate = rate_bps(snr @ member.T, bandwidth_hz)
+    value = offloaded_bits(total_rate - member @ np.asarray(rate_at_eve_bps), slot_s)
+    return _subset_max(np.maximum(value, 0.0), k)
+
+
+def least_propulsion_power_w(scenario, intervals: int = SPEED_INTERVALS) -> float:
+    """A certified lower bound of min_v P_v(v) over [0, V_max] (step A5). [W]
+
+    On each interval [v_i, v_{i+1}], P_v >= blade(v_i) + induced(v_{i+1}) + parasite(v_i):
+    the blade and parasite terms grow with v and the induced term falls.
+    """
+    top = scenario.max_speed_mps * (1.0 + RELAXED_RTOL)
+    v = np.linspace(0.0, top, intervals + 1)
+    low = (
+        blade_power_w(v[:-1], scenario)
+        + induced_power_w(v[1:], scenario)
+        + parasite_power_w(v[:-1], scenario)
+    )
+    return float(max(low.min(), 0.0))
+
+
+def weighted_capacity(subset_bits, weights, members):
+    """Largest weighted delivery sum_k w_k x_k over a slot's polytope, for every cell (step A4).
+
+    With the users of `members` sorted by decreasing weight and T_j the first j of them, any
+    x with sum_{k in T} x_k <= f(T) for every T has sum_k w_k x_k = sum_j (w_(j) - w_(j+1))
+    x(T_j) <= sum_j (w_(j) - w_(j+1)) f(T_j) (Abel summation; the weight differences are >= 0).
+
+    Parameters
+    ----------
+    subset_bits : numpy.ndarray
+        (M, 2^K) f(T) of every cell and set. [bit]
+    weights : numpy.ndarray
+        (K,) weights w >= 0 (only those of `members` count).
+    members : sequence of int
+        The users the weights apply to.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray, numpy.ndarray)
+        (M,) the bound per cell; (n,) the members in decreasing order of weight; (M, n) the
+        f(T_j) of the prefixes (their increments are a maximising x).
+    """
+    members = np.asarray(members, dtype=int)
+    order = members[np.argsort(-weights[members], kind="stable")]
+    prefixes = np.cumsum(1 << order)
+    sorted_w = weights[order]
+    steps = sorted_w - np.append(sorted_w[1:], 0.0)
+    prefix_bits = subset_bits[:, prefixes]
+    return prefix_bits @ steps, order, prefix_bits
+
+
+# --- the bound ----------------------------------------------------------------------------------
+def lower_bound(
+    scenario,
+    scheme: str = "noma",
+    *,
+    cell_m: float = DEFAULT_CELL_M,
+    layer_m: float = DEFAULT_LAYER_M,
+    max_orders: int = DEFAULT_MAX_ORDERS,
+) -> Bound:
+    """A lower bound on the cost U_c of every feasible plan (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    scheme : {"noma", "tdma"}
+    cell_m : float
+        Horizontal size of the certificate's cells; finer is tighter and slower (any size is
+        valid). It is made coarser where the table would exceed `MAX_TABLE_ENTRIES`. [m]
+    layer_m : float
+        Thickness of the altitude layers. [m]
+    max_orders : int
+        Enumerate the K! completion orders (step A7) when there are at most this many;
+        otherwise use the chain bound alone.
+
+    Returns
+    -------
+    Bound
+
+    Raises
+    ------
+    ValueError
+        For an unknown scheme (naming it and the allowed ones) or a non-positive cell size.
+    """
+    started = time.perf_counter()
+    check_scheme(scheme)
+    for name, value in (("cell_m", cell_m), ("layer_m", layer_m)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name} = {value!r} is not allowed; allowed: a number > 0 [m]")
+    s = scenario
+    k = s.num_users
+    need_bits = max(s.task_bits - FINISHED_BELOW_BITS, 0.0)
+    least_power_w = least_propulsion_power_w(s)
+    if least_power_w > 0.0:
+        serving_max = math.floor(
+            s.uav_energy_budget_j / (least_power_w * s.slot_s) * (1.0 + RELAXED_RTOL)
+        )
+    else:
+        serving_max = math.inf
+    fine = _capacity_tables(s, scheme, cell_m, layer_m, serving_max)
+    coarse = _capacity_tables(s, scheme, COARSE_FACTOR * cell_m, layer_m, serving_max)
+
+    makespans = _chain_makespans(fine, coarse, need_bits)
+    chain_slots, chain_order = _best_chain(makespans, k)
+    # Units of K U_c: alpha per user-slot of delay, beta per joule (eq. (AverCost)).
+    alpha = s.delay_weight * s.delay_unit_cost * s.slot_s
+    beta = s.energy_weight * s.energy_unit_cost
+    method, order, examined = "chain", chain_order, 0
+    total = delay_only = alpha * chain_slots
+    if math.factorial(k) <= max_orders and alpha > 0.0:
+        total, delay_only, order, examined = _least_over_orders(
+            fine, coarse, need_bits, makespans, (alpha, beta)
+        )
+        total, delay_only = max(total, alpha * chain_slots), max(delay_only, alpha * chain_slots)
+        method = "orders"
+    delay_s = s.slot_s * (delay_only / alpha if alpha > 0.0 else chain_slots)
+    delay_part = delay_only / k
+    energy_part = max(total - delay_only, 0.0) / k
+    alone = np.array([makespans[1 << user] for user in range(k)]) * s.slot_s
+    return Bound(
+        value=delay_part + energy_part,
+        delay_part=delay_part,
+        energy_part=energy_part,
+        delay_s=delay_s,
+        user_delay_s=alone,
+        scheme=scheme,
+        arguments=dict(ARGUMENTS),
+        method=method,
+        order=tuple(int(user) + 1 for user in order),
+        chain_delay_s=s.slot_s * chain_slots,
+        serving_slots_max=int(min(serving_max, np.iinfo(np.int64).max)),
+        cells=fine.cells,
+        seconds=time.perf_counter() - started,
+        details={"orders_examined": examined, "cell_m": fine.cell_m},
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _Tables:
+    """What a grid says about every slot: for each kept cell, the slot from which it is
+    reachable and f(T) for every set T (steps A1-A5); cells sorted by that slot."""
+
+    subset_bits: np.ndarray  # (M, 2^K) f(T), bits per slot, the UAV's CPU cap included
+    user_bits: np.ndarray  # (M, K) each user's secrecy ceiling alone, bits per slot
+    reach_slot: np.ndarray  # (M,) first slot the cell can be occupied, sorted
+    reachable_upto: np.ndarray  # (R,) cells reachable by slot m: reachable_upto[m] of them
+    full_slot: int  # first slot from which every kept cell is reachable (R = full_slot)
+    serving_max: float  # M of (A5)
+    local_bits: float  # bits a user computes locally per slot at F_max
+    cells: int
+    cell_m: float
+    snr_per_w: np.ndarray  # (M, K) gain ceiling / sigma_S^2 of each cell [1/W]
+    eve_sinr_per_w: np.ndarray  # (K,) E's SINR per watt of the user, interferers at P_max [1/W]
+    power_w: float  # P_max, widened by the tolerance [W]
+    share: float  # the share of a slot a user transmits in
+    scenario: object
+
+
+def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
+    k = s.num_users
+    corners = np.vstack([s.users_xy, s.uav_start[None, :2]])
+    box_low, box_high = corners.min(axis=0), corners.max(axis=0)
+    z_nominal = s.max_altitude_m - s.min_altitude_m
+    layers = max(1, math.ceil(z_nominal / layer_m - 1e-9))
+    while True:
+        nx = max(1, math.ceil((box_high[0] - box_low[0]) / cell_m - 1e-9))
+        ny = max(1, math.ceil((box_high[1] - box_low[1]) / cell_m - 1e-9))
+        if nx * ny * layers * (1 << k) <= MAX_TABLE_ENTRIES or (nx == 1 and ny == 1):
+            break
+        cell_m *= 1.25
+    z_slack = max(RELAXED_RTOL * max(abs(s.min_altitude_m), abs(s.max_altitude_m)), 2e-6)
+    x_edges = np.linspace(box_low[0], box_high[0], nx + 1)
+    y_edges = np.linspace(box_low[1], box_high[1], ny + 1)
+    z_edges = np.linspace(s.min_altitude_m - z_slack, s.max_altitude_m + z_slack, layers + 1)
+    ix, iy, iz = (a.ravel() for a in np.meshgrid(np.arange(nx), np.arange(ny), np.arange(layers)))
+    low = np.column_stack([x_edges[ix], y_edges[iy], z_edges[iz]])
+    high = np.column_stack([x_edges[ix + 1], y_edges[iy + 1], z_edges[iz + 1]])
+    rim = (ix == 0) | (ix == nx - 1) | (iy == 0) | (iy == ny - 1)
+
+    # A1: the first slot a cell can be occupied.
+    start = s.uav_start
+    gap = np.maximum(np.maximum(low - start, start - high), 0.0)
+    start_distance = np.sqrt(np.add.reduce(gap * gap, axis=1))
+    step_m = s.max_speed_mps * s.slot_s * (1.0 + RELAXED_RTOL)
+    reach = np.ceil(np.maximum(start_distance - START_SLACK_M, 0.0) / step_m * (1.0 - 1e-12))
+    # A1: cells wholly closer than d_min to the disk (never a rim cell: a point outside the box
+    # is judged by the rim cell it clamps to). Distance to a convex set is convex: its maximum
+    # over a cell is at a corner.
+    corner_points = np.stack(
+        [np.where([(c >> b) & 1 for b in range(3)], high, low) for c in range(8)], axis=1
+    )
+    widest = distance_to_disk_m(corner_points, s.eve_centre, s.eve_radius_m, s.eve_altitude_m).max(
+        axis=1
+    )
+    colliding = ~rim & (reach > 0) & (widest < s.min_eve_distance_m * (1.0 - RELAXED_RTOL))
+    keep = ~colliding & (reach < serving_max)
+
+    # A2-A4: ceilings per cell.
+    gain = cell_gain_ceiling(s, s.users_xy, low[keep], high[keep], rim[keep])
+    share = time_share(scheme, k)
+    power_w = np.full(k, s.max_tx_power_w * (1.0 + RELAXED_RTOL))
+    eve = eve_channels(s)
+    sinr_at_eve = eve_worst_case_sinr(
+        eve, power_w, s.jammer_power_w, s.noise_at_eve_w, noma=scheme == "noma"
+    )
+    rate_at_eve = rate_bps(sinr_at_eve, s.bandwidth_hz, share) * (1.0 - CEILING_RTOL)
+    snr_at_uav = uav_sinr(gain, power_w, s.noise_at_uav_w, noma=False)
+    user_bits = offloaded_bits(
+        secrecy_rate_bps(rate_bps(snr_at_uav, s.bandwidth_hz, share), rate_at_eve), s.slot_s
+    ) * (1.0 + CEILING_RTOL)
+    cpu_cap_bits = s.max_uav_cpu_hz * (1.0 + RELAXED_RTOL) * s.slot_s / s.uav_cycles_per_bit
+    if scheme == "noma":
+        subset_bits = vertex_sum_ceiling_bits(snr_at_uav, rate_at_eve, s.bandwidth_hz, s.slot_s)
+    else:
+        subset_bits = user_bits @ _subset_masks(k).T.astype(float)
+    subset_bits = np.minimum(subset_bits * (1.0 + CEILING_RTOL), cpu_cap_bits)
+    user_bits = np.minimum(user_bits, cpu_cap_bits)
+
+    reach_kept = reach[keep].astype(np.int64)
+    order = np.argsort(reach_kept, kind="stable")
+    reach_kept = reach_kept[order]
+    full_slot = int(reach_kept[-1]) if reach_kept.size else 0
+    upto = np.searchsorted(reach_kept, np.arange(full_slot), side="right")
+    return _Tables(
+        subset_bits=subset_bits[order],
+        user_bits=user_bits[order],
+        reach_slot=reach_kept,
+        reachable_upto=upto,
+        full_slot=full_slot,
+        serving_max=serving_max,
+        local_bits=float(
+            local_bits(s.max_user_cpu_hz * (1.0 + RELAXED_RTOL), s.slot_s, s.user_cycles_per_bit)
+        ),
+        cells=int(keep.sum()),
+        cell_m=float(cell_m),
+        snr_per_w=(snr_at_uav / power_w)[order],
+        eve_sinr_per_w=sinr_at_eve / power_w * (1.0 - CEILING_RTOL),
+        power_w=float(power_w[0]),
+        share=share,
+        scenario=s,
+    )
+
+
+def _subset_masks(k: int) -> np.ndarray:
+    """(2^K, K) membership of every set, indexed by its bit mask."""
+    return ((np.arange(1 << k)[:, None] >> np.arange(k)[None, :]) & 1).astype(bool)
+
+
+def _subset_max(values, k: int):
+    """values[..., T] replaced by the largest over the subsets of T (in place)."""
+    index = np.arange(1 << k)
+    for user in range(k):
+        bit = 1 << user
+        with_user = index[(index & bit) != 0]
+        values[..., with_user] = np.maximum(values[..., with_user], values[..., with_user ^ bit])
+    return values
+
+
+def _slot_capacity(tables: _Tables, weights, members):
+    """h_m(w) of step A6 for the ramp slots m < full_slot, and from full_slot on (serving)."""
+    capacity, _, _ = weighted_capacity(tables.subset_bits, weights, members)
+    local = tables.local_bits * float(weights[list(members)].sum())
+    if capacity.size == 0:
+        return np.zeros(0), local
+    ramp = np.maximum.accumulate(capacity)[tables.reachable_upto - 1] + local
+    return ramp, float(capacity.max()) + local
+
+
+def _makespan_slots(tables: _Tables, weights, members, need_bits: float) -> int:
+    """Step A6: the least n with sum_{m<n} h_m(w) >= sum_S w_k L' (at least 1)."""
+    weights = np.asarray(weights, dtype=float)
+    need = need_bits * float(weights[list(members)].sum())
+    if need <= 0.0:
+        return 1
+    ramp, steady = _slot_capacity(tables, weights, members)
+    local = tables.local_bits * float(weights[list(members)].sum())
+    horizon = tables.serving_max
+    ramp = ramp[: int(min(ramp.size, horizon))]
+    done = np.cumsum(ramp)
+    target = need * (1.0 - 1e-12)
+    if done.size and done[-1] >= target:
+        return max(1, int(np.searchsorted(done, target)) + 1)
+    slots, delivered = ramp.size, float(done[-1]) if done.size else 0.0
+    steady_slots = horizon - slots
+    if steady > 0.0 and delivered + steady * steady_slots >= target:
+        return max(1, slots + math.ceil((target - delivered) / steady))
+    if math.isinf(steady_slots):
+        return max(1, slots)  # unreachable: steady > 0 with infinite horizon
+    delivered += steady * steady_slots
+    if local <= 0.0:
+        return np.iinfo(np.int64).max // 4
+    return max(1, int(horizon) + math.ceil((target - delivered) / local))
+
+
+def _cutting_plane_weights(coarse: _Tables, members, budget_of, pool=None):
+    """Weights maximising sum_k w_k L' subject to weighted capacity (+ local) <= budget_of(set)
+    for the sets given, by cutting planes on the coarse grid (a heuristic: any weights are
+    valid, they are certified afterwards). `budget_of` maps each set (a tuple of users) to its
+    right-hand side; `pool` caches cuts per set. Returns (K,) weights, 0 off `members`."""
+    k = coarse.user_bits.shape[1]
+    members = list(members)
+    column = {user: i for i, user in enumerate(members)}
+    sets = list(budget_of)
+    pool = {} if pool is None else pool
+    rows, rhs = [], []
+    for group in sets:
+        for row in pool.get(group, ()):
+            rows.append(row[members])
+            rhs.append(budget_of[group])
+    # Boundedness: each user alone at its best cell.
+    best = coarse.user_bits.max(axis=0, initial=0.0) + coarse.local_bits
+    for user in members:
+        row = np.zeros(len(members))
+        row[column[user]] = max(best[user], 1e-30)
+        rows.append(row)
+        rhs.append(max(budget_of.values()))
+    weights = np.zeros(k)
+    for _ in range(CUT_ROUNDS):
+        result = linprog(
+            -np.ones(len(members)),
+            A_ub=np.array(rows),
+            b_ub=np.array(rhs, dtype=float),
+            bounds=(0.0, None),
+            method="highs",
+        )
+        if result.status != 0:
+            break
+        weights[members] = np.maximum(result.x, 0.0)
+        added = False
+        for group in sets:
+            capacity, order, prefix_bits = weighted_capacity(coarse.subset_bits, weights, group)
+            capacity = capacity + coarse.local_bits * float(weights[list(group)].sum())
+            limit = budget_of[group] * (1.0 + CUT_TOLERANCE)
+            worst = np.argsort(capacity)[-CUTS_PER_ROUND:]
+            for cell in worst[capacity[worst] > limit]:
+                row = np.zeros(k)
+                row[order] = np.diff(np.append(0.0, prefix_bits[cell])) + coarse.local_bits
+                pool.setdefault(group, []).append(row)
+                rows.append(row[members])
+                rhs.append(budget_of[group])
+                added = True
+        if not added:
+            break
+    return weights
+
+
+def _chain_makespans(fine: _Tables, coarse: _Tables, need_bits: float) -> np.ndarray:
+    """T(S) of step A6 for every set S, closed under subsets (T(S) >= T(S') for S' in S).
+
+    Every set first gets the weights w_k = 1 / (best ceiling of k), each user's best slot
+    worth 1; the sets on the best chain (step A7) are then refined with the cutting-plane
+    weights, keeping the larger makespan (both are valid), until the best chain's sets are
+    all refined.
+    """
+    k = fine.user_bits.shape[1]
+    plain = 1.0 / np.maximum(fine.user_bits.max(axis=0, initial=0.0) + fine.local_bits, 1e-30)
+    raw = np.zeros(1 << k)
+    for mask in range(1, 1 << k):
+        members = tuple(user for user in range(k) if mask >> user & 1)
+        raw[mask] = _makespan_slots(fine, plain, members, need_bits)
+    refined = {mask for mask in range(1, 1 << k) if mask & (mask - 1) == 0}  # singletons
+    pool: dict = {}
+    while True:
+        makespans = _subset_max(raw.copy(), k)
+        _, order = _best_chain(makespans, k)
+        chain = [int(mask) for mask in np.cumsum([1 << u for u in order])]
+        todo = [mask for mask in chain if mask not in refined]
+        if not todo:
+            return makespans
+        for mask in todo:
+            members = tuple(user for user in range(k) if mask >> user & 1)
+            weights = _cutting_plane_weights(coarse, members, {members: 1.0}, pool=pool)
+            if (weights[list(members)] > 0.0).any():
+                raw[mask] = max(raw[mask], _makespan_slots(fine, weights, members, need_bits))
+            refined.add(mask)
+
+
+def _best_chain(makespans, k):
+    """min over orders of sum_i T(P_i), by dynamic programming over sets (step A7)."""
+    total = np.full(1 << k, np.inf)
+    total[0] = 0.0
+    last = np.zeros(1 << k, dtype=int)
+    for mask in range(1, 1 << k):
+        options = [(total[mask ^ (1 << u)], u) for u in range(k) if mask >> u & 1]
+        value, user = min(options)
+        total[mask] = makespans[mask] + value
+        last[mask] = user
+    order, mask = [], (1 << k) - 1
+    while mask:
+        order.append(last[mask])
+        mask ^= 1 << last[mask]
+    return float(total[-1]), tuple(reversed(order))
+
+
+def transmit_profit(tables: _Tables, value_per_bit, energy_cost_per_j, members, cells=None):
+    """max over p in [0, P_max] of v g_k(p) - c delta s p, for each cell and user (step A9).
+
+    g_k(p) = delta B s [log2(1 + a p) - log2(1 + b p)] is the user's secrecy ceiling at power p
+    (a: the cell's gain ceiling over sigma_S^2, b: E's SINR per watt with every counted
+    interferer at P_max), concave and increasing where a > b. Its stationary point solves
+    a / (1 + a p) - b / (1 + b p) = kappa with kappa = c ln 2 / (v B), the quadratic
+    kappa a b p^2 + kappa (a + b) p + kappa - (a - b) = 0; its positive root, clipped to
+    [0, P_max], is the maximiser.
+
+    Parameters
+    ----------
+    tables : _Tables
+    value_per_bit : array_like
+        (n,) v >= 0 of each user of `members`. [1/bit]
+    energy_cost_per_j : float
+        c >= 0. [1/J]
+    members : sequence of int
+        The n users.
+    cells : array_like of int, optional
+        The cells to evaluate; all by default.
+
+    Returns
+    -------
+    numpy.ndarray
+        (M, n) the largest profit, >= 0.
+    """
+    members = list(members)
+    a = (tables.snr_per_w if cells is None else tables.snr_per_w[cells])[:, members]
+    b = tables.eve_sinr_per_w[members]
+    v = np.asarray(value_per_bit, dtype=float)
+    bandwidth, slot, share = tables.scenario.bandwidth_hz, tables.scenario.slot_s, tables.share
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = energy_cost_per_j * math.log(2.0) / (v * bandwidth)
+        excess = a - b - kappa
+        root = (
+            2.0
+            * excess
+            / (kappa * (a + b) + np.sqrt((kappa * (a + b)) ** 2 + 4.0 * kappa * a * b * excess))
+        )
+    top = tables.power_w
+    power = np.where(excess > 0.0, np.nan_to_num(root, nan=top, posinf=top), 0.0)
+    power = np.clip(power, 0.0, top)
+    bits = offloaded_bits(
+        secrecy_rate_bps(
+            rate_bps(a * power, bandwidth, share), rate_bps(b * power, bandwidth, share)
+        ),
+        slot,
+    )
+    profit = v * bits - energy_cost_per_j * transmit_energy_j(power, slot, share)
+    # The closed form is the maximiser up to rounding, which is second order at a maximum.
+    return np.maximum(profit, 0.0) * (1.0 + 1e-9)
+
+
+def local_profit(tables: _Tables, value_per_bit, energy_cost_per_j):
+    """max over f in [0, F_max] of v delta f / C - c delta phi f^3 (step A9): the stationary
+    point f = sqrt(v / (3 c phi C)) clipped to [0, F_max]. (K,)"""
+    v = np.asarray(value_per_bit, dtype=float)
+    s = tables.scenario
+    top = s.max_user_cpu_hz * (1.0 + RELAXED_RTOL)
+    rate = energy_cost_per_j * s.user_capacitance * s.user_cycles_per_bit
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cpu = np.where(rate > 0.0, np.sqrt(np.maximum(v, 0.0) / (3.0 * rate)), top)
+    cpu = np.minimum(np.nan_to_num(cpu, nan=top, posinf=top), top)
+    profit = v * local_bits(cpu, s.slot_s, s.user_cycles_per_bit) - energy_cost_per_j * (
+        local_energy_j(cpu, s.slot_s, s.user_capacitance)
+    )
+    return np.maximum(profit, 0.0) * (1.0 + 1e-9)
+
+
+# Shares theta in min(h0, G) <= theta h0 + (1 - theta) G (step A9, NOMA).
+ENERGY_THETAS = (0.0, 0.25, 0.5, 0.75)
+
+
+def _energy_capacity(
+    tables: _Tables, weights, members, energy_cost_per_j, cells, thetas=ENERGY_THETAS
+):
+    """Upper bound, at the given cells, of max over a slot's decisions of
+    sum_{k in members} w_k (L^off_k + L^loc_k) - c E_k (step A9).
+
+    Local computing adds `local_profit`. The offloaded value is at most h0, the weighted
+    capacity of step A4 (energy ignored), and at most G = sum_k w_k g_k(p_k), each user's
+    ceiling at its own power; so the value less the energy is at most
+    theta h0 + sum_k max_p ((1 - theta) w_k g_k(p) - c delta s p) for every theta in [0, 1]
+    (`transmit_profit`; TDMA takes theta = 0 and the least with h0). Besides, for NOMA:
+    the slot's X offloaded bits need sum_k h_k p_k / sigma^2 >= 2^(X / (delta B)) - 1
+      (the multiple-access sum rate of step A4 with E's rates dropped), so at least
+      (2^(X / (delta B)) - 1) / a_max of power, a_max the largest gain ceiling over sigma^2
+      among the members; and the weighted value of X bits is at most
+      sum_j (w_(j) - w_(j+1)) min(f(T_j), X). The largest difference over X is a
+      one-dimensional concave maximisation, solved on each linear piece.
+    """
+    members = list(members)
+    h0, order, prefix_bits = weighted_capacity(tables.subset_bits[cells], weights, members)
+    offload = h0
+    for theta in thetas if tables.share == 1.0 else (0.0,):
+        profit = transmit_profit(
+            tables, (1.0 - theta) * weights[members], energy_cost_per_j, members, cells
+        )
+        offload = np.minimum(offload, theta * h0 + profit.sum(axis=1))
+    if tables.share == 1.0:
+        for bound_of in (_sum_rate_profit, _secrecy_sum_profit):
+            sum_rate = bound_of(tables, weights, order, prefix_bits, cells, energy_cost_per_j)
+            offload = np.minimum(offload, sum_rate)
+    local = float(local_profit(tables, weights[members], energy_cost_per_j).sum())
+    return offload * (1.0 + 1e-9) + local
+
+
+def _sum_rate_profit(tables: _Tables, weights, order, prefix_bits, cells, energy_cost_per_j):
+    """The NOMA bound of `_energy_capacity`: max over X of
+    sum_j (w_(j) - w_(j+1)) min(b_j, X) - c delta (2^(X / (delta B)) - 1) / a_max, b_j = f(T_j).
+    On the piece [b_(j-1), b_j] the slope is w_(j), and the stationary point is
+    X = delta B log2(w_(j) a_max B / (c ln 2))."""
+    s = tables.scenario
+    per_bit = s.slot_s * s.bandwidth_hz  # bits per unit of log2(1 + SNR) in a slot
+    a_max = tables.snr_per_w[cells][:, order].max(axis=1)  # [1/W]
+    sorted_w = weights[order]
+    steps = sorted_w - np.append(sorted_w[1:], 0.0)
+    ends = prefix_bits  # (m, n) b_j, nondecreasing in j
+    starts = np.concatenate([np.zeros((ends.shape[0], 1)), ends[:, :-1]], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (
+            sorted_w[None, :]
+            * a_max[:, None]
+            * s.bandwidth_hz
+            / (energy_cost_per_j * math.log(2.0))
+        )
+        stationary = per_bit * np.log2(np.maximum(ratio, 1.0))
+    stationary = np.where(np.isfinite(stationary), stationary, ends)
+    x = np.clip(stationary, starts, ends)  # (m, n) candidates, one per piece
+    value = np.minimum(ends[:, None, :], x[:, :, None]) @ steps  # (m, n)
+    power_w = np.expm1(x / per_bit * math.log(2.0)) / a_max[:, None]
+    value = value - energy_cost_per_j * transmit_energy_j(power_w, s.slot_s)
+    return np.maximum(value.max(axis=1), 0.0)
+
+
+def _secrecy_sum_profit(tables: _Tables, weights, order, prefix_bits, cells, energy_cost_per_j):
+    """A second NOMA bound of `_energy_capacity`, keeping E's rates.
+
+    E's rate of user k is at least the chord (p_k / P_max) log2(1 + b_k P_max) of its concave
+    rate (step A3), so X <= delta B [log2(1 + a_max Pi) - beta Pi / P_max] =: X(Pi) for a total
+    power Pi, beta the least chord slope among the members. The weighted value
+    V(X) = sum_j (w_(j) - w_(j+1)) min(b_j, X) is concave, so below each of its pieces extended,
+    V(b_(j-1)) + w_(j) (X - b_(j-1)); so value less energy <= min over pieces of
+    max_Pi [V(b_(j-1)) + w_(j) (X(Pi) - b_(j-1)) - c delta Pi], whose maximiser solves
+    a_max / (1 + a_max Pi) = ln 2 (c / (w_(j) B) + beta / P_max).
+    """
+    s = tables.scenario
+    per_bit = s.slot_s * s.bandwidth_hz
+    a_max = tables.snr_per_w[cells][:, order].max(axis=1)[:, None]  # (m, 1) [1/W]
+    chord = np.log2(1.0 + tables.eve_sinr_per_w[order] * tables.power_w) / tables.power_w
+    slope_e = float(chord.min())  # [1/W]
+    sorted_w = weights[order]
+    steps = sorted_w - np.append(sorted_w[1:], 0.0)
+    ends = prefix_bits
+    starts = np.concatenate([np.zeros((ends.shape[0], 1)), ends[:, :-1]], axis=1)
+    at_starts = np.minimum(ends[:, None, :], starts[:, :, None]) @ steps  # (m, n) V(b_(j-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = math.log(2.0) * (energy_cost_per_j / (sorted_w[None, :] * s.bandwidth_hz) + slope_e)
+        power_w = np.maximum(1.0 / kappa - 1.0 / a_max, 0.0)
+    power_w = np.where(np.isfinite(power_w), power_w, 0.0)
+    reach_bits = per_bit * (np.log2(1.0 + a_max * power_w) - slope_e * power_w)
+    value = at_starts + sorted_w[None, :] * (reach_bits - starts)
+    value = value - energy_cost_per_j * transmit_energy_j(power_w, s.slot_s)
+    return np.maximum(value.min(axis=1), 0.0)
+
+
+def _order_bound(fine: _Tables, coarse: _Tables, order, need_bits, makespans, pool, costs):
+    """Step A7 (and A9) for one completion order, in units of K U_c.
+
+    With alpha = w_2 c_T delta (cost of a user-slot) and beta = w_1 c_E (cost of a joule):
+    alpha sum_k n_k + beta E_c >= lambda . L' + sum_m (alpha |A(m)| - g_m(lambda|A(m))),
+    g_m the largest value sum w_k x_k - beta E a slot can reach (h_m with beta = 0). lambda is
+    s alpha lambda0, lambda0 the delay-only weights scaled so that h(lambda0|A_i) <= |A_i|
+    once the box is reachable; s = 1 is valid with beta = 0, and s > 1 where the energy-aware
+    g (`_energy_capacity`) stays <= alpha |A_i|. Every term is then >= 0; each slot's is
+    bounded below by the least over the sets that can be active in it (their makespans say
+    which), using h >= g. The order's chain sum alpha sum_i T(P_i) is a bound too.
+
+    Returns the delay-only bound (s = 1, at least the chain sum) and a function computing the
+    bound with energy priced (`_energy_scale`), which costs more and is called lazily.
+    """
+    alpha, beta = costs
+    k = len(order)
+    suffixes = [tuple(sorted(order[i:])) for i in range(k)]
+    budget = {group: float(len(group)) for group in suffixes}
+    prefix_masks = np.cumsum([0] + [1 << u for u in order])
+    chain_sum = alpha * float(sum(makespans[mask] for mask in prefix_masks[1:]))
+    weights = _cutting_plane_weights(coarse, tuple(range(k)), budget, pool=pool)
+    if alpha <= 0.0 or not (weights > 0.0).any():
+        return chain_sum, lambda: chain_sum
+    ramps, steadies = [], []
+    for group in suffixes:
+        ramp, steady = _slot_capacity(fine, weights, group)
+        ramps.append(ramp)
+        steadies.append(steady)
+    sizes = np.array([len(g) for g in suffixes], dtype=float)
+    scale = float(np.max(np.array(steadies) / sizes))
+    if scale <= 0.0:
+        return chain_sum, lambda: chain_sum
+    weights = weights / scale
+    ramps = np.array(ramps) / scale if fine.full_slot else np.zeros((k, 0))
+    steadies = np.array(steadies) / scale
+    locals_ = fine.local_bits * np.array([weights[list(g)].sum() for g in suffixes])
+    possible_from = makespans[prefix_masks[:-1]]
+    horizon = int(makespans[prefix_masks[-1]])
+
+    def bound_at(s):
+        """lambda . L' + the slots' terms for lambda = s alpha lambda0 (valid where s is)."""
+        total = 0.0
+        ramp_end = min(fine.full_slot, horizon)
+        if ramp_end > 0:
+            m = np.arange(ramp_end)
+            terms = np.maximum(sizes[:, None] - s * ramps[:, :ramp_end], 0.0)
+            allowed = possible_from[:, None] <= m[None, :]
+            total += float(np.where(allowed, terms, np.inf).min(axis=0).sum())
+        steady_terms = np.maximum(sizes - s * steadies, 0.0)
+        local_terms = np.maximum(sizes - s * locals_, 0.0)
+        inner = [int(t) for t in possible_from if ramp_end < t < horizon]
+        cuts = sorted({ramp_end, horizon, *inner})
+        for a, b in itertools.pairwise(cuts):
+            allowed = possible_from <= a
+            for lo, hi, terms in (
+                (a, min(b, fine.serving_max), steady_terms),
+                (max(a, fine.serving_max), b, local_terms),
+            ):
+                if hi > lo:
+                    total += float(hi - lo) * float(np.min(terms[allowed]))
+        return alpha * (s * need_bits * float(weights.sum()) + total)
+
+    delay_only = max(bound_at(1.0), chain_sum)
+
+    def priced():
+        if beta <= 0.0:
+            return delay_only
+        return max(delay_only, bound_at(_energy_scale(fine, weights, suffixes, alpha, beta)))
+
+    return delay_only, priced
+
+
+# Multipliers of the delay-only weights tried once energy is priced (step A9): from 1 + first,
+# doubling the excess up to `ENERGY_SCALE_MAX`, then bisection.
+ENERGY_SCALE_FIRST = 0.01
+ENERGY_SCALE_MAX = 4.0
+ENERGY_SCALE_STEPS = 6
+# Orders whose energy-priced bound is computed at most; the others keep their delay-only one.
+MAX_PRICED_ORDERS = 12
+
+
+def _energy_scale(tables: _Tables, weights, suffixes, alpha, beta) -> float:
+    """A large s >= 1 with the energy-aware value of s alpha weights at most alpha |A| at every
+    cell, for every suffix set. Cells whose energy-blind value (an upper bound) already
+    satisfies this are not evaluated."""
+    blind = [
+        weighted_capacity(tables.subset_bits, weights, group)[0]
+        + tables.local_bits * float(weights[list(group)].sum())
+        for group in suffixes
+    ]
+
+    def holds(s):
+        for group, value in zip(suffixes, blind, strict=True):
+            limit = float(len(group))
+            cells = np.flatnonzero(s * value > limit)
+            for thetas in ((0.0,), ENERGY_THETAS):  # a cheap bound first, then the full one
+                if cells.size == 0:
+                    break
+                aware = _energy_capacity(tables, s * alpha * weights, group, beta, cells, thetas)
+                cells = cells[aware > alpha * limit]
+            if cells.size:
+                return False
+        return True
+
+    low, high = 1.0, 1.0 + ENERGY_SCALE_FIRST
+    while holds(high):
+        low = high
+        if high >= ENERGY_SCALE_MAX:
+            return low
+        high = min(1.0 + 2.0 * (high - 1.0), ENERGY_SCALE_MAX)
+    for _ in range(ENERGY_SCALE_STEPS):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if holds(middle) else (low, middle)
+    return low
+
+
+def _least_over_orders(fine, coarse, need_bits, makespans, costs):
+    """min over every completion order of `_order_bound`, with and without energy.
+
+    Orders are visited by increasing chain sum; the energy-priced bound, which costs more, is
+    computed for the visited orders by increasing delay-only bound. An order's priced bound is
+    at least its delay-only bound, which is at least alpha times its chain sum; so once the
+    least priced bound found is below both the next chain sum and the next delay-only bound,
+    no other order can be lower. Returns both least bounds in units of K U_c, the order
+    attaining the first and how many orders were examined.
+    """
+    alpha, _ = costs
+    k = fine.user_bits.shape[1]
+    orders = list(itertools.permutations(range(k)))
+    chain_sums = alpha * np.array(
+        [sum(makespans[mask] for mask in np.cumsum([1 << u for u in order])) for order in orders]
+    )
+    visit = iter(np.argsort(chain_sums, kind="stable"))
+    upcoming = next(visit, None)
+    pending: list = []  # heap of (delay-only bound, serial, order, priced)
+    best, delay_best, best_order, examined, priced_left = math.inf, math.inf, orders[0], 0, 0
+    priced_left = MAX_PRICED_ORDERS
+    pool: dict = {}
+    while True:
+        while (
+            upcoming is not None
+            and chain_sums[upcoming] < best
+            and (not pending or chain_sums[upcoming] < pending[0][0])
+        ):
+            delay_only, priced = _order_bound(
+                fine, coarse, orders[upcoming], need_bits, makespans, pool, costs
+            )
+            examined += 1
+            delay_best = min(delay_best, delay_only)
+            heapq.heappush(pending, (delay_only, examined, orders[upcoming], priced))
+            upcoming = next(visit, None)
+        if not pending or pending[0][0] >= best:
+            return best, delay_best, best_order, examined
+        delay_only, _, order, priced = heapq.heappop(pending)
+        # Past the budget an order keeps its delay-only bound, which is valid too.
+        value = priced() if priced_left > 0 else delay_only
+        priced_left -= 1
+        if value < best:
+            best, best_order = value, order
