@@ -223,9 +223,22 @@ def run_settings(out_dir) -> tuple[Scenario, str, DDPGConfig]:
     """The scenario, scheme and configuration of the run in `out_dir` (from its checkpoint)."""
     path = Path(out_dir) / CHECKPOINT_FILE
     if not path.exists():
-        raise FileNotFoundError(f"{out_dir}: no {CHECKPOINT_FILE} to resume from")
+        raise FileNotFoundError(_nothing_to_resume(Path(out_dir)))
     saved = read_saved(path, "cpu")
     return Scenario(**saved["scenario"]), saved["scheme"], DDPGConfig.from_dict(saved["config"])
+
+
+def _nothing_to_resume(out: Path) -> str:
+    """What to say when `out` holds no checkpoint to resume from, and what to do instead."""
+    message = f"{out}: no {CHECKPOINT_FILE} to resume from"
+    if (out / LOG_FILE).exists():
+        message += (
+            f"; the run stopped before its first checkpoint ({LOG_FILE} holds its first "
+            "episodes only), so there is nothing to resume: train again into the same "
+            "directory without --resume (resume=False), which starts the run over from "
+            "episode 0"
+        )
+    return message
 
 
 def train(
@@ -252,7 +265,9 @@ def train(
     config : DDPGConfig
         Table IV and the choices the paper leaves open.
     out_dir : str or Path
-        The run directory (created). A new run refuses a directory that holds one.
+        The run directory (created). A new run refuses a directory that holds a run with a
+        checkpoint; a run stopped before its first checkpoint (logs, no checkpoint) has nothing
+        to resume, and a new run in its directory starts it over, replacing its logs.
     resume : bool
         Continue the run in `out_dir` from its checkpoint: the episode counter, the logs (cut
         back to the checkpoint's episode), networks, optimisers, replay buffer and every random
@@ -299,7 +314,7 @@ def train(
     episodes_done, steps, wall_time_s = 0, 0, 0.0
     if resume:
         if not checkpoint_path.exists():
-            raise FileNotFoundError(f"{out}: no {CHECKPOINT_FILE} to resume from")
+            raise FileNotFoundError(_nothing_to_resume(out))
         saved = read_saved(checkpoint_path, config.device)
         _check_same_run(saved, scenario, scheme, config)
         agent.load_state_dict(saved["agent"])
@@ -314,11 +329,15 @@ def train(
         greedy_log.load(up_to_episode=episodes_done)
         _mend_best_policy(out, greedy_log.rows, episodes_done)
     else:
-        if checkpoint_path.exists() or log.path.exists():
+        if checkpoint_path.exists():
             raise FileExistsError(
                 f"{out} holds a run; resume it (--resume) or choose another directory"
             )
         out.mkdir(parents=True, exist_ok=True)
+        if log.path.exists() or greedy_log.path.exists():
+            # Stopped before its first checkpoint: nothing to resume, so start over cleanly.
+            log._write()
+            greedy_log._write()
         save_scenario(scenario, out / "scenario.toml", overwrite=True)
         settings = {"scheme": scheme, "config": config.to_dict()}
         atomic_write_text(out / "config.json", json.dumps(settings, indent=2) + "\n")
@@ -408,7 +427,7 @@ def train(
             kept = (
                 f"{checkpoint_path} keeps episode {episodes_done}"
                 if checkpoint_path.exists()
-                else "no checkpoint was written yet"
+                else "no checkpoint was written yet (a new run in the directory starts over)"
             )
             raise TrainingDivergedError(
                 f"training diverged in episode {episode + 1}: critic loss {critic_loss_mean}, "
@@ -538,10 +557,12 @@ def read_saved(path: Path, device: str) -> dict:
         saved = torch.load(path, map_location=device, weights_only=True)
     except FileNotFoundError:
         raise
-    except Exception as error:  # torch raises many kinds for a file that is not its own
+    except Exception:  # torch raises many kinds, in its own words, for a file not its own
+        size = path.stat().st_size if path.is_file() else 0
         raise ValueError(
-            f"{path} is not a uavmec DDPG checkpoint: torch cannot read it "
-            f"({type(error).__name__}: {error})"
+            f"{path} is not a uavmec DDPG checkpoint: it cannot be read as one ({size} bytes; "
+            "truncated, corrupt or another program's file). Use the policy.pt or "
+            "checkpoint.pt that `uavmec train` wrote, or train again"
         ) from None
     if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a uavmec DDPG checkpoint (format {CHECKPOINT_FORMAT})")

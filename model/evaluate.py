@@ -13,6 +13,13 @@ the first wrong guess are computed exactly, so the next pass's guess is right on
 it ends within N + 1 passes; in practice there is one more pass than users finishing at distinct
 times. The fixed point is the plan's sequential rollout, slot by slot the same numbers as
 `slot_transition` gives an environment.
+
+Two refusals keep a report honest. A plan whose rollout would need more than
+`MAX_EVALUATION_BYTES` (the NOMA terms of every pair of users in every slot, about 16 N K^2
+bytes) is refused before the memory is spent. And no figure is ever infinite or NaN: the plan's
+numbers are bounded (`model.plan.PLAN_LIMITS`), and where a scenario's extremes still make the
+model's arithmetic overflow, `rollout` raises a `PlanError` naming the first slot and quantity
+that is not finite instead of reporting it.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ import pandas as pd
 from model.computing import remaining_bits, uav_energy_left_j
 from model.constraints import CONSTRAINTS, constraint, violation_kinds
 from model.cost import average_cost
-from model.plan import Plan
+from model.plan import Plan, PlanError
 from model.transition import (
     SlotFlows,
     check_scheme,
@@ -37,6 +44,7 @@ from model.transition import (
 )
 
 __all__ = [
+    "MAX_EVALUATION_BYTES",
     "VIOLATION_KINDS",
     "ConstraintReport",
     "Evaluation",
@@ -49,6 +57,15 @@ __all__ = [
 
 # Every constraint `evaluate` reports, with the unit of its worst violation: the registry's.
 VIOLATION_KINDS = violation_kinds()
+
+# The most memory a rollout may take (see the module docstring). [byte]
+MAX_EVALUATION_BYTES = 4 * 2**30
+
+
+def _rollout_bytes(num_slots: int, num_users: int) -> int:
+    """About the peak memory of a rollout: a few (N, K, K) arrays of the NOMA interference
+    terms and some dozens of (N, K) ones (measured: 10-14 bytes per N K^2 element). [byte]"""
+    return 16 * num_slots * num_users * num_users + 400 * num_slots * num_users
 
 
 class Rollout(NamedTuple):
@@ -74,10 +91,29 @@ def rollout(scenario, plan: Plan, scheme: str = "noma") -> Rollout:
     """
     check_scheme(scheme)
     plan.check_fits(scenario)
-    layout_ = layout(scenario)
     n, k = plan.num_slots, plan.num_users
+    needed = _rollout_bytes(n, k)
+    if needed > MAX_EVALUATION_BYTES:
+        raise PlanError(
+            f"a plan of {n} slots and K = {k} users needs about {needed / 1e9:.3g} GB to "
+            f"evaluate, more than the {MAX_EVALUATION_BYTES / 1e9:.3g} GB allowed "
+            "(model.evaluate.MAX_EVALUATION_BYTES); fewer slots or users fit"
+        )
+    layout_ = layout(scenario)
+    # An overflow shows as a non-finite figure, which `_check_finite` names; no numpy warning.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        flows, remaining, energy_left, passes = _fixed_point(
+            scenario, layout_, plan, scheme, np.ones((n, k), dtype=bool)
+        )
+    overrun = uav_energy_overrun_j(energy_left[1:])
+    _check_finite(plan, flows, remaining, energy_left)
+    return Rollout(plan, flows, remaining, energy_left, overrun, passes)
+
+
+def _fixed_point(scenario, layout_, plan: Plan, scheme: str, active):
+    """The passes of the module docstring, from `active` as the first guess."""
+    n = plan.num_slots
     start, end = plan.positions_m[:-1], plan.positions_m[1:]
-    active = np.ones((n, k), dtype=bool)
     passes = 0
     while True:
         passes += 1
@@ -97,8 +133,35 @@ def rollout(scenario, plan: Plan, scheme: str = "noma") -> Rollout:
         if np.array_equal(found, active) or passes > n:
             break
         active = found
-    return Rollout(
-        plan, flows, remaining, energy_left, uav_energy_overrun_j(energy_left[1:]), passes
+    return flows, remaining, energy_left, passes
+
+
+def _check_finite(plan: Plan, flows: SlotFlows, remaining, energy_left) -> None:
+    """A PlanError naming the first slot (and quantity) whose figures are not finite."""
+    quantities = {
+        name: np.asarray(value) for name, value in flows._asdict().items() if name != "violations"
+    }
+    quantities |= {
+        f"violation_{name}": np.asarray(v) for name, v in flows.violations._asdict().items()
+    }
+    quantities["remaining_bits"] = remaining[1:]
+    quantities["uav_energy_left_j"] = energy_left[1:]
+    first = None
+    for name, value in quantities.items():
+        if value.dtype == bool:
+            continue
+        bad = ~np.isfinite(value.reshape(value.shape[0], -1)).all(axis=1)
+        if bad.any() and (first is None or int(np.argmax(bad)) < first[0]):
+            first = (int(np.argmax(bad)), name)
+    if first is None:
+        return
+    slot, name = first
+    raise PlanError(
+        f"the model's {name} is not finite in slot {slot} (the plan's numbers there: position "
+        f"{plan.positions_m[slot].tolist()} -> {plan.positions_m[slot + 1].tolist()} m, powers "
+        f"{plan.tx_power_w[slot].tolist()} W, CPU {plan.cpu_hz[slot].tolist()} Hz): the "
+        "scenario's and the plan's values are too extreme for its arithmetic, so the plan "
+        "cannot be judged"
     )
 
 

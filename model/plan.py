@@ -9,12 +9,23 @@ The CSV file has one row per slot, SI units, and a header naming every column::
     slot,x_m,y_m,z_m,uav_serving,power_1_w,...,power_K_w,cpu_1_hz,...,cpu_K_hz
 
 Row n gives q_S(n) and the decisions of slot n. A last row, slot N, gives the final position
-q_S(N) and leaves the decision columns empty.
+q_S(N) and leaves the decision columns empty. Every row has a cell for every column (a row cut
+short is an error, not an empty decision); the file is UTF-8 text, a byte-order mark allowed.
+
+Every number must be finite and within `PLAN_LIMITS`. The limits lie far outside every
+constraint of the model, so a plan that breaks a bound, slightly or grossly, is still judged
+and its violation reported; they only keep the model's arithmetic finite (squared distances,
+the v^3 of the propulsion power, the f^3 of the CPU energy, the p g / sigma^2 of an SNR), so
+that no figure of an evaluation is ever infinite or NaN.
 """
 
 from __future__ import annotations
 
+import codecs
+import csv
 import dataclasses
+import io
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,10 +34,16 @@ import pandas as pd
 
 from model.atomic import atomic_path
 
-__all__ = ["Plan", "PlanError", "plan_columns"]
+__all__ = ["PLAN_LIMITS", "Plan", "PlanError", "plan_columns"]
 
 # A start position within a micrometre of q_S(0) is the same position written to text and back.
 START_TOLERANCE_M = 1e-6
+
+# The largest magnitude of each kind of number in a plan, with its unit (see the module
+# docstring): 10,000 km from the origin is no place a UAV flies to, a megawatt no user's
+# transmitter and a petahertz no CPU, yet each is many orders of magnitude inside what keeps
+# the model's powers of them finite.
+PLAN_LIMITS = {"positions_m": (1e7, "m"), "tx_power_w": (1e6, "W"), "cpu_hz": (1e15, "Hz")}
 
 
 class PlanError(ValueError):
@@ -166,10 +183,7 @@ class Plan:
             q_S(0).
         """
         path = Path(path)
-        try:
-            table = pd.read_csv(path, dtype=str, keep_default_na=False)
-        except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as error:
-            raise PlanError(f"cannot read plan file {path}: {error}") from error
+        table = _read_table(path)
         plan = _plan_from_table(table, str(path))
         if scenario is not None:
             try:
@@ -179,6 +193,46 @@ class Plan:
         return plan
 
 
+def _read_table(path: Path) -> pd.DataFrame:
+    """The plan file's cells as strings, every row checked to have one cell per column."""
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise PlanError(f"cannot read plan file {path}: {error}") from error
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        at = error.start + (3 if raw.startswith(codecs.BOM_UTF8) else 0)
+        raise PlanError(
+            f"{path}: not UTF-8 text (byte {at} is {raw[at : at + 1]!r}); a plan file is CSV "
+            "text in UTF-8"
+        ) from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    rows, lines = [], []  # lines: where each row ends, counting the header as line 1
+    try:
+        for row in reader:
+            if row:  # blank lines are skipped, as pandas does
+                rows.append(row)
+                lines.append(reader.line_num)
+    except csv.Error as error:
+        raise PlanError(f"{path}: line {reader.line_num + 1} is not CSV: {error}") from None
+    if not rows:
+        raise PlanError(f"cannot read plan file {path}: it is empty (no header)")
+    header, body = rows[0], rows[1:]
+    twice = sorted({name for name in header if header.count(name) > 1})
+    if twice:
+        raise PlanError(f"{path}: column(s) {', '.join(twice)} appear more than once in the header")
+    for index, row in enumerate(body):
+        if len(row) != len(header):
+            what = "is cut short" if len(row) < len(header) else "has cells past the header's"
+            raise PlanError(
+                f"{path}: line {lines[index + 1]} (slot row {index}) has {len(row)} fields; the "
+                f"header has {len(header)}: the row {what} (a last row leaves its decision "
+                "cells empty but keeps their commas)"
+            )
+    return pd.DataFrame(body, columns=header, dtype=str)
+
+
 def _finite_array(name: str, value, *, ndim: int) -> np.ndarray:
     array = np.array(value, dtype=float)
     if array.ndim != ndim:
@@ -186,6 +240,13 @@ def _finite_array(name: str, value, *, ndim: int) -> np.ndarray:
     if not np.isfinite(array).all():
         index = tuple(int(i) for i in np.argwhere(~np.isfinite(array))[0])
         raise PlanError(f"plan {name} has a non-finite value {array[index]!r} at {index}")
+    limit, unit = PLAN_LIMITS[name]
+    if array.size and np.abs(array).max() > limit:
+        index = tuple(int(i) for i in np.argwhere(np.abs(array) > limit)[0])
+        raise PlanError(
+            f"plan {name} has {array[index]!r} {unit} at {index}; allowed: "
+            f"[{-limit:g}, {limit:g}] {unit}"
+        )
     return array
 
 
@@ -261,7 +322,23 @@ def _finite_number(cell: str, where: str, column: str, row: int) -> float:
         raise PlanError(
             f"{where}: column {column} at slot row {row} holds {cell!r}; allowed: a finite number"
         )
+    limit, unit = _column_limit(column)
+    if abs(value) > limit:
+        raise PlanError(
+            f"{where}: column {column} at slot row {row} holds {cell!r}; allowed: "
+            f"[{-limit:g}, {limit:g}] {unit} (see PLAN_LIMITS)"
+        )
     return value
+
+
+def _column_limit(column: str) -> tuple[float, str]:
+    if column in ("x_m", "y_m", "z_m"):
+        return PLAN_LIMITS["positions_m"]
+    if column.startswith("power_"):
+        return PLAN_LIMITS["tx_power_w"]
+    if column.startswith("cpu_"):
+        return PLAN_LIMITS["cpu_hz"]
+    return math.inf, "1"
 
 
 def _user_number(column: str) -> int:

@@ -17,7 +17,14 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Scenario", "ScenarioError", "random_users", "with_random_users"]
+__all__ = [
+    "MAX_LOCAL_SLOTS",
+    "MAX_USERS",
+    "Scenario",
+    "ScenarioError",
+    "random_users",
+    "with_random_users",
+]
 
 
 class ScenarioError(ValueError):
@@ -58,6 +65,9 @@ def _param(
     return field(default=default, metadata=metadata)
 
 
+# The most users a scenario may have (see the field `num_users`).
+MAX_USERS = 100
+
 _PAPER_USERS_XY_M = (
     (120.0, 380.0),  # U1: north-west, first reached on the way in from q_S(0)
     (320.0, 275.0),  # U2: next to the jammer J at (300, 250)
@@ -73,6 +83,11 @@ class Scenario:
 
     Positions are in metres in a frame whose ground plane is z = 0; the operating area is
     [0, area_x] x [0, area_y]. Powers are in watts inside (dBm only in scenario files).
+
+    Sizes have upper bounds, so that an absurd scenario is refused here rather than spending
+    hours or gigabytes later: K <= `MAX_USERS` (memory grows with N K^2), a task that local
+    computing finishes within `MAX_LOCAL_SLOTS` slots, and a slot no longer than the UAV's
+    whole mission (see `_check_sizes` for the reasons).
     """
 
     # --- system -------------------------------------------------------------------------------
@@ -80,9 +95,14 @@ class Scenario:
         5,
         unit="1",
         doc="Number of ground users K.",
-        source="Sec. IV (K = 5)",
+        source=(
+            "Sec. IV (K = 5); at most MAX_USERS = 100: evaluating a plan takes memory growing "
+            "with N K^2 (the SIC terms of every pair of users in every slot), about 320 MB for "
+            "100 users over 2000 slots, and the studies go up to K = 10"
+        ),
         section="system",
         low=1,
+        high=MAX_USERS,
     )
     slot_s: float = _param(
         0.5,
@@ -496,6 +516,7 @@ class Scenario:
 
     # --- validation across fields -------------------------------------------------------------
     def _check_relations(self) -> None:
+        self._check_sizes()
         if self.min_altitude_m > self.max_altitude_m:
             raise ScenarioError(
                 f"scenario field 'min_altitude_m' = {self.min_altitude_m!r} exceeds "
@@ -537,6 +558,40 @@ class Scenario:
                 f"{self.min_eve_distance_m!r} m"
             )
 
+    def _check_sizes(self) -> None:
+        """Upper bounds on the task and the slot, relative to the rest of the scenario.
+
+        - The task: computing it all locally at F_max takes ceil(L_k C_k / (F_max delta_t))
+          slots; at most `MAX_LOCAL_SLOTS` = 200,000 (a hundred times the paper's 2000, so
+          L_k <= 1e10 bit at Table III's CPU and slot). Every plan of a larger task has that
+          many rows or leaves data unfinished, and the all-local plan alone would take
+          gigabytes (1e12 bit is 2e7 slots; 1e300 bit cannot be counted in slots at all).
+        - The slot: the UAV's whole mission lasts at most E_S^max - E_S^min over its cheapest
+          propulsion power (about 159 s at the defaults); a slot longer than that can never
+          be flown, so no slot of the mission could serve anyone.
+        """
+        from model.propulsion import cheapest_propulsion_power_w  # local, as geometry below
+
+        bits_per_slot = self.max_user_cpu_hz * self.slot_s / self.user_cycles_per_bit
+        local_slots = self.task_bits / bits_per_slot
+        if not local_slots <= MAX_LOCAL_SLOTS:
+            largest = MAX_LOCAL_SLOTS * bits_per_slot
+            raise ScenarioError(
+                f"scenario field 'task_bits' = {self.task_bits!r} is too large: computing it "
+                f"locally at max_user_cpu_hz = {self.max_user_cpu_hz!r} takes {local_slots:.3g} "
+                f"slots of {self.slot_s!r} s; allowed: at most {MAX_LOCAL_SLOTS} slots, i.e. "
+                f"task_bits <= {largest:.6g} bit with this CPU, cycles per bit and slot"
+            )
+        cheapest_w = cheapest_propulsion_power_w(self)
+        if cheapest_w > 0.0 and self.slot_s * cheapest_w > self.uav_energy_budget_j:
+            mission_s = self.uav_energy_budget_j / cheapest_w
+            raise ScenarioError(
+                f"scenario field 'slot_s' = {self.slot_s!r} is longer than the UAV's whole "
+                f"mission: 'uav_energy_budget_j' = {self.uav_energy_budget_j!r} lasts at most "
+                f"{mission_s:.6g} s at the cheapest propulsion power ({cheapest_w:.6g} W); "
+                f"allowed: slot_s <= {mission_s:.6g} s"
+            )
+
     # --- derived values -----------------------------------------------------------------------
     @property
     def delay_weight(self) -> float:
@@ -574,6 +629,9 @@ class Scenario:
 
 
 # --- field validation -------------------------------------------------------------------------
+# The most slots all-local computing of a task may take (see `Scenario._check_sizes`).
+MAX_LOCAL_SLOTS = 200_000
+
 _VECTOR_LENGTHS = {"area_m": 2, "uav_start_m": 3, "jammer_xy_m": 2, "eve_centre_xy_m": 2}
 
 
@@ -605,7 +663,10 @@ def _number(name: str, value, meta: dict, *, integer: bool = False):
             )
         value = int(value)
     else:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond any float, say 10**400 in a TOML file
+            value = math.inf if value > 0 else -math.inf
     if not math.isfinite(value):
         raise ScenarioError(
             f"scenario field '{name}' = {value!r} is not finite; allowed: {_allowed(meta)}"
@@ -684,6 +745,12 @@ def random_users(
 
 
 def with_random_users(scenario: Scenario, seed: int, num_users: int | None = None) -> Scenario:
-    """The scenario with a seeded random layout of users (see `random_users`)."""
+    """The scenario with a seeded random layout of users (see `random_users`); K is checked
+    against `MAX_USERS` before any user is drawn."""
+    if num_users is not None and not 1 <= int(num_users) <= MAX_USERS:
+        raise ScenarioError(
+            f"scenario field 'num_users' = {num_users!r} is out of range; allowed: "
+            f"[1, {MAX_USERS}] 1"
+        )
     users = random_users(scenario, np.random.default_rng(seed), num_users)
     return dataclasses.replace(scenario, num_users=len(users), users_xy_m=users)

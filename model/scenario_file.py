@@ -8,6 +8,7 @@ everything else is in the unit its key ends with. Unknown sections or keys are e
 
 from __future__ import annotations
 
+import codecs
 import dataclasses
 import tomllib
 from pathlib import Path
@@ -93,12 +94,30 @@ def scenario_from_mapping(data: dict, where: str = "scenario") -> Scenario:
 
 
 def load_scenario(path) -> Scenario:
-    """Read a scenario file (see the module docstring)."""
+    """Read a scenario file (see the module docstring): UTF-8 text, a byte-order mark allowed.
+
+    Raises
+    ------
+    ScenarioError
+        For a file that cannot be read, is not UTF-8 text or not TOML, or holds a value the
+        scenario rejects (see `scenario_from_mapping`).
+    """
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
     except OSError as error:
         raise ScenarioError(f"cannot read scenario file {path}: {error}") from error
+    try:
+        # A byte-order mark is allowed, as in plan files (editors on Windows write one).
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        at = error.start + (3 if raw.startswith(codecs.BOM_UTF8) else 0)
+        raise ScenarioError(
+            f"{path}: not UTF-8 text (byte {at} is {raw[at : at + 1]!r}); a scenario file is "
+            "TOML, which is UTF-8 text"
+        ) from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(f"{path}: not valid TOML: {error}") from error
     return scenario_from_mapping(data, str(path))

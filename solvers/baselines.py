@@ -20,6 +20,7 @@ from model.propulsion import (
     economical_speed_mps,
     propulsion_power_w,
 )
+from model.scenario import MAX_LOCAL_SLOTS
 from model.transition import check_scheme, initial_state, layout, slot_flows, slot_transition
 from solvers.safety import safe_powers
 
@@ -82,14 +83,19 @@ def fly_and_serve_plan(
     Raises
     ------
     NoFeasiblePlanError
-        If a waypoint breaks collision avoidance.
+        If a waypoint breaks collision avoidance, or the budget does not last one slot in hover.
     """
     check_scheme(scheme)
     s = scenario
     layout_ = layout(s)
     hover_power_w = float(propulsion_power_w(0.0, s))
     if max_slots is None:
-        max_slots = int(s.uav_energy_budget_j / (hover_power_w * s.slot_s))
+        max_slots = _slots_of_budget(s, hover_power_w)
+        if max_slots < 1:
+            raise NoFeasiblePlanError(
+                f"the UAV's energy budget of {s.uav_energy_budget_j:g} J does not last one "
+                f"slot of {s.slot_s:g} s in hover ({hover_power_w:.6g} W); shorten slot_s"
+            )
     cruise_z = max((s.min_altitude_m, s.max_altitude_m), key=lambda z: abs(z - s.eve_altitude_m))
     waypoints = [np.array([*s.users_xy[k], cruise_z]) for k in _visit_order(s)]
     for k, point in zip(_visit_order(s), waypoints, strict=True):
@@ -117,6 +123,16 @@ def fly_and_serve_plan(
         if not (state.remaining_bits > 0.0).any() or len(powers) >= max_slots:
             break
     return Plan(np.array(positions), np.array(powers), np.array(cpus))
+
+
+def _slots_of_budget(scenario, power_w: float) -> int:
+    """The whole slots the UAV's energy budget lasts at `power_w`; with no propulsion power at
+    all, one more than all-local computing takes (every user computes at F_max in every slot,
+    so the plan ends before)."""
+    energy_j = power_w * scenario.slot_s
+    if energy_j <= 0.0:
+        return MAX_LOCAL_SLOTS + 1
+    return int(scenario.uav_energy_budget_j / energy_j)
 
 
 def _step_towards(here_m, target_m, max_step_m: float, loiter_m=None) -> np.ndarray:
@@ -208,7 +224,8 @@ def shared_hover_plan(
     Raises
     ------
     NoFeasiblePlanError
-        If no grid point keeps d_min from the eavesdropper's disk.
+        If no grid point keeps d_min from the eavesdropper's disk, or the budget does not last
+        one slot at the economical speed.
     """
     s = scenario
     layout_ = layout(s)
@@ -219,7 +236,14 @@ def shared_hover_plan(
             f"{s.min_eve_distance_m} m from the eavesdropper's disk"
         )
     if max_slots is None:
-        max_slots = int(s.uav_energy_budget_j / (cheapest_propulsion_power_w(s) * s.slot_s))
+        cheapest_w = cheapest_propulsion_power_w(s)
+        max_slots = _slots_of_budget(s, cheapest_w)
+        if max_slots < 1:
+            raise NoFeasiblePlanError(
+                f"the UAV's energy budget of {s.uav_energy_budget_j:g} J does not last one "
+                f"slot of {s.slot_s:g} s at its cheapest speed ({cheapest_w:.6g} W); shorten "
+                "slot_s"
+            )
     bits_alone = _bits_alone_per_slot(s, layout_, points, scheme)
     bits_locally = local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
     max_step = s.max_speed_mps * s.slot_s

@@ -8,6 +8,14 @@ atomically the moment it arrives, so a study that is stopped loses only the cell
 a rerun picks up where it stopped. The numbers do not depend on the backend or the number of
 workers: a cell is a pure function of the cell, the study's configuration and its scenario, and
 every worker computes on one thread.
+
+A cell file is checked whenever it is read (`load_row`, `finished_cells`, `run_grid`): it must
+be complete JSON holding the cell it is named after, its row and the list of its files, and every
+file it lists (the plan a method handed over) must be there. A file that is not (truncated,
+empty, edited, its plan deleted) is named on stderr and does not count as finished: `run_grid`
+computes that cell again. One process at a time runs a study in a directory: `run_grid` and
+`run_study` hold `study_lock` (``study.lock``, holding the holder's pid) while they run, and a
+second process refuses with a `StudyLockedError` naming that pid.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import json
 import multiprocessing
 import os
 import re
+import sys
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,11 +41,17 @@ from model.scenario_file import load_scenario, scenario_to_toml
 __all__ = [
     "BACKENDS",
     "Cell",
+    "CellFileError",
     "CellResult",
     "StudyConfigError",
+    "StudyLockedError",
+    "finished_cells",
+    "load_row",
     "prepare_study_dir",
+    "read_cells",
     "run_grid",
     "run_study",
+    "study_lock",
 ]
 
 BACKENDS = ("local", "ray")
@@ -53,6 +68,19 @@ _ONE_THREAD = {
 
 class StudyConfigError(ValueError):
     """A study directory holds results of another configuration or scenario."""
+
+
+class CellFileError(ValueError):
+    """A stored cell file is broken: not complete JSON, a field missing, or a file it lists gone."""
+
+
+class StudyLockedError(RuntimeError):
+    """Another process is running a study in the same directory."""
+
+
+def _warn(message: str) -> None:
+    """One line on stderr, above any progress bar."""
+    tqdm.write(f"warning: {message}", file=sys.stderr)
 
 
 @dataclass(frozen=True)
@@ -184,23 +212,208 @@ def _store(study: Path, cell: Cell, result: CellResult) -> None:
     atomic_write_text(_result_path(study, cell), json.dumps(record, indent=2) + "\n")
 
 
+# Every field `_store` writes, and the type a reader needs it to have.
+_RECORD_FIELDS = {"cell": dict, "row": dict, "files": list}
+
+
+def _read_cell_file(path: Path, cell: Cell | None = None) -> tuple[dict | None, str | None]:
+    """A stored record and None, or None and what is wrong with the file.
+
+    The record must be complete JSON with every field `_store` writes, hold the cell the file is
+    named after (`cell` when given), and every file it lists must be there; a row whose
+    ``no_plan`` is empty says its method handed over a plan, so ``plan.csv`` must be among them.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        return None, f"cannot be read ({error})"
+    if not text.strip():
+        return None, "is empty"
+    try:
+        record = json.loads(text)
+    except json.JSONDecodeError as error:
+        return None, (
+            f"is not complete JSON ({error.msg}, line {error.lineno} column {error.colno}; "
+            "truncated?)"
+        )
+    if not isinstance(record, dict):
+        return None, f"holds a JSON {type(record).__name__}, not a cell record"
+    missing = [name for name in _RECORD_FIELDS if name not in record]
+    if missing:
+        return None, f"lacks {', '.join(missing)}"
+    for name, kind in _RECORD_FIELDS.items():
+        if not isinstance(record[name], kind):
+            return (
+                None,
+                f"its {name} is a JSON {type(record[name]).__name__}, not a {kind.__name__}",
+            )
+    try:
+        stored = Cell.from_record(record["cell"])
+        key = stored.key
+    except (TypeError, ValueError) as error:
+        return None, f"its cell is not a cell ({error})"
+    expected = cell.key if cell is not None else path.name.removesuffix(".json")
+    if key != expected or (cell is not None and stored != cell):
+        return None, f"holds another cell ({key})"
+    files = record["files"]
+    if not all(isinstance(name, str) for name in files):
+        return None, "its files are not all names"
+    if record["row"].get("no_plan") == "" and "plan.csv" not in files:
+        return None, "its row says the method handed over a plan, but it lists no plan.csv"
+    for name in files:
+        if not (path.parent / f"{key}.{name}").is_file():
+            return None, f"its {name} is missing ({path.parent / f'{key}.{name}'})"
+    return record, None
+
+
 def load_row(study_dir, cell: Cell) -> dict | None:
-    """The stored row of a finished cell, or None."""
+    """The stored row of a finished cell, or None if the cell has not run.
+
+    Raises
+    ------
+    CellFileError
+        If the cell's file is broken (it names the file and what is wrong); running the study
+        again computes the cell again.
+    """
     path = _result_path(Path(study_dir), cell)
     if not path.exists():
         return None
-    return json.loads(path.read_text())["row"]
+    record, problem = _read_cell_file(path, cell)
+    if problem is not None:
+        raise CellFileError(f"{path}: {problem}; run the study again to recompute the cell")
+    return record["row"]
+
+
+def read_cells(study_dir) -> tuple[list[tuple[Cell, dict]], list[tuple[Path, str]]]:
+    """Every cell file of a study directory, checked, in the order of their names.
+
+    Returns
+    -------
+    (list of (Cell, dict), list of (Path, str))
+        The finished cells with their records (``cell``, ``row``, ``files``), and the broken
+        files with what is wrong with each.
+    """
+    finished, broken = [], []
+    for path in sorted((Path(study_dir) / "cells").glob("*.json")):
+        record, problem = _read_cell_file(path)
+        if problem is None:
+            finished.append((Cell.from_record(record["cell"]), record))
+        else:
+            broken.append((path, problem))
+    return finished, broken
 
 
 def finished_cells(study_dir) -> list[Cell]:
-    """Every cell of a study directory that has finished, in the order of their keys."""
-    paths = sorted((Path(study_dir) / "cells").glob("*.json"))
-    return [Cell.from_record(json.loads(path.read_text())["cell"]) for path in paths]
+    """Every cell of a study directory that has finished, in the order of their keys.
+
+    A broken cell file is not finished: it is named on stderr and left out.
+    """
+    finished, broken = read_cells(study_dir)
+    for path, problem in broken:
+        _warn(f"{path}: {problem}; not counted as finished")
+    return [cell for cell, _ in finished]
 
 
 def cell_file(study_dir, cell: Cell, name: str) -> Path:
     """Where a cell's text file `name` (e.g. "plan.csv") is stored."""
     return Path(study_dir) / "cells" / f"{cell.key}.{name}"
+
+
+# --- one process per study directory -----------------------------------------------------------
+LOCK_NAME = "study.lock"
+_held: dict[Path, int] = {}  # lock files this process holds, with how often it entered each
+
+
+def _pid_runs(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it runs, as another user
+        return True
+    except (OverflowError, ValueError):
+        return False
+    return True
+
+
+def _read_pid(handle: int) -> int | None:
+    os.lseek(handle, 0, os.SEEK_SET)
+    text = os.read(handle, 64).decode("ascii", "replace").strip()
+    return int(text) if text.isdigit() else None
+
+
+@contextlib.contextmanager
+def study_lock(study_dir) -> Iterator[Path]:
+    """Hold the study directory's lock (``study.lock``, holding this process's pid).
+
+    The lock is an ``flock`` on that file, which the system drops when its holder ends, however
+    it ends; a file left by a holder that was killed is taken over, with a line on stderr. The
+    file is removed on release, also on an exception. The same process may enter it again
+    (`run_study` holds it around `run_grid`, which takes it too).
+
+    Raises
+    ------
+    StudyLockedError
+        If another process holds it; the message names its pid.
+    """
+    import fcntl
+
+    study = Path(study_dir)
+    study.mkdir(parents=True, exist_ok=True)
+    path = (study / LOCK_NAME).resolve()
+    if path in _held:
+        _held[path] += 1
+        try:
+            yield path
+        finally:
+            _held[path] -= 1
+        return
+    while True:
+        handle = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _read_pid(handle)
+            os.close(handle)
+            who = (
+                f"pid {holder}"
+                if holder is not None
+                else "a process that has not written its pid yet"
+            )
+            raise StudyLockedError(
+                f"{study} is in use: another study is running there ({who}, lock {path}); wait "
+                "for it to finish, stop it, or choose another --out"
+            ) from None
+        except BaseException:
+            os.close(handle)
+            raise
+        try:
+            same = os.path.samestat(os.fstat(handle), os.stat(path))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(handle)  # its holder removed the file as we opened it: take the new one
+    try:
+        previous = _read_pid(handle)
+        if previous is not None and previous != os.getpid():
+            state = "no longer runs" if not _pid_runs(previous) else "no longer holds it"
+            _warn(f"{path} was left by pid {previous}, which {state}; taking the lock over")
+        os.ftruncate(handle, 0)
+        os.lseek(handle, 0, os.SEEK_SET)
+        os.write(handle, f"{os.getpid()}\n".encode())
+        os.fsync(handle)
+        _held[path] = 1
+        try:
+            yield path
+        finally:
+            del _held[path]
+            # Remove the file before dropping the lock: a process that opened it meanwhile sees
+            # that the path no longer names its file and opens a new one.
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
+    finally:
+        os.close(handle)
 
 
 def _one_thread_worker() -> None:
@@ -264,8 +477,26 @@ def run_grid(
         raise ValueError(f"workers = {workers!r} is not allowed; allowed: an integer >= 1")
     study = Path(study_dir)
     cells = list(dict.fromkeys(cells))
+    with study_lock(study):
+        return _run_grid(
+            cells, cell_function, study, config, workers, backend, address, progress, description
+        )
+
+
+def _run_grid(
+    cells, cell_function, study, config, workers, backend, address, progress, description
+):
     scenario_toml = (study / "scenario.toml").read_text()
-    todo = [cell for cell in cells if not _result_path(study, cell).exists()]
+    todo = []
+    for cell in cells:
+        path = _result_path(study, cell)
+        if not path.exists():
+            todo.append(cell)
+            continue
+        _, problem = _read_cell_file(path, cell)
+        if problem is not None:
+            _warn(f"{path}: {problem}; recomputing the cell")
+            todo.append(cell)
     bar = tqdm(
         total=len(cells),
         initial=len(cells) - len(todo),
@@ -292,15 +523,17 @@ def run_study(
     cell_function: CellFunction,
     **execution,
 ) -> tuple[Path, list[dict]]:
-    """`prepare_study_dir`, then `run_grid` (``execution``: workers, backend, address, ...).
+    """`prepare_study_dir`, then `run_grid` (``execution``: workers, backend, address, ...),
+    both under the directory's `study_lock`.
 
     Returns
     -------
     (Path, list of dict)
         The study directory and every cell's row.
     """
-    study = prepare_study_dir(out_dir, scenario, config)
-    return study, run_grid(cells, cell_function, study, config, **execution)
+    with study_lock(out_dir):
+        study = prepare_study_dir(out_dir, scenario, config)
+        return study, run_grid(cells, cell_function, study, config, **execution)
 
 
 def _execute(todo, cell_function, config, scenario_toml, workers, backend, address):

@@ -6,6 +6,12 @@ of E over the whole disk (uniformly, plus the rim and each user's and the jammer
 and computes, with the model's own channel and SIC functions at each actual position, the secrecy
 rate of every transmission. The table reports the fraction of (transmission, position) pairs
 below R^sec_min, and the worst position's fraction. A plan the model calls secure shows 0.
+
+No cell is left out silently. A cell the study cannot vouch for (a broken cell file, a plan its
+row says was handed over but is missing or unreadable) makes the study refuse, naming every such
+cell: a table without it would look complete, and running the study again recomputes it. A cell
+whose method handed over no plan has nothing to check: it is named in the output, with the
+reason its row gives, and the table has a row for each plan checked.
 """
 
 from __future__ import annotations
@@ -16,12 +22,12 @@ import numpy as np
 import pandas as pd
 
 from model.evaluate import rollout
-from model.plan import Plan
+from model.plan import Plan, PlanError
 from model.rates import eve_actual_sinr, rate_bps, secrecy_rate_bps
 from model.scenario import Scenario
 from model.scenario_file import load_scenario
 from model.transition import secrecy_shortfall_bps, time_share
-from studies.grid import cell_file, finished_cells, load_row
+from studies.grid import cell_file, read_cells
 from studies.tables import write_csv
 
 __all__ = ["eavesdropper_positions", "insecure_fraction", "run_security"]
@@ -93,6 +99,9 @@ def run_security(
 ) -> pd.DataFrame:
     """Check every plan of a finished study (`compare` by default); writes ``security.csv``.
 
+    Refuses (ValueError, naming each) if any cell cannot be checked: a broken cell file, or a
+    plan that is missing or unreadable; names each cell whose method handed over no plan.
+
     Parameters
     ----------
     study_dir : path
@@ -108,17 +117,24 @@ def run_security(
     if not (study / "scenario.toml").exists():
         raise ValueError(f"{study} is not a study directory (no scenario.toml); run a study first")
     base = load_scenario(study / "scenario.toml")
-    rows = []
-    for cell in finished_cells(study):
-        plan_path = cell_file(study, cell, "plan.csv")
-        if not plan_path.exists():
+    finished, broken = read_cells(study)
+    unchecked = [f"{path}: {problem}" for path, problem in broken]
+    rows, without_plan = [], []
+    for cell, record in finished:
+        stored = record["row"]
+        if "plan.csv" not in record["files"]:
+            reason = stored.get("no_plan") or "it stored no plan.csv"
+            without_plan.append(f"{cell.key}: {reason}")
             continue
+        plan_path = cell_file(study, cell, "plan.csv")
         scenario = cell.scenario(base)
+        try:
+            plan = Plan.from_csv(plan_path, scenario)
+        except (PlanError, OSError, UnicodeDecodeError) as error:
+            unchecked.append(f"{plan_path}: cannot be read as a plan ({error})")
+            continue
         positions = eavesdropper_positions(scenario, np.random.default_rng(seed), samples)
-        count, fraction, worst = insecure_fraction(
-            scenario, Plan.from_csv(plan_path, scenario), cell.judged_scheme, positions
-        )
-        stored = load_row(study, cell)
+        count, fraction, worst = insecure_fraction(scenario, plan, cell.judged_scheme, positions)
         rows.append(
             {
                 **cell.describe(),
@@ -129,11 +145,19 @@ def run_security(
                 "worst_position_insecure_fraction": worst,
             }
         )
+    if unchecked:
+        raise ValueError(
+            f"{study}: {len(unchecked)} cell(s) cannot be checked, so the table would be "
+            "incomplete; run the study that made it again (same command and --out) to recompute "
+            "them:\n  " + "\n  ".join(unchecked)
+        )
     if not rows:
         raise ValueError(
             f"{study} holds no finished cell with a plan (cells/*.plan.csv): nothing to check; "
             "point --study at a study directory such as results/compare"
         )
+    for line in without_plan:
+        echo(f"not checked (the method handed over no plan): {line}")
     table = pd.DataFrame(rows)
     target = Path(study if out_dir is None else out_dir) / "security.csv"
     write_csv(table, target)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -9,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from model.atomic import atomic_path
+from model.atomic import OutputError, atomic_path, check_outputs
 from model.evaluate import Evaluation, evaluate
 from model.plan import Plan, PlanError
 from model.scenario import Scenario, ScenarioError, with_random_users
@@ -17,6 +18,17 @@ from model.scenario_file import load_scenario, save_scenario, scenario_to_toml
 from model.transition import SCHEMES
 from studies.grid import BACKENDS
 from studies.methods import PRESET_NAMES, method_names
+
+
+class OutputPath(click.Path):
+    """``click.Path`` for something a command writes: an empty path is refused (click would
+    take it for the current directory)."""
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and value == "":
+            self.fail("the path is empty", param, ctx)
+        return super().convert(value, param, ctx)
+
 
 SCENARIO_OPTION = click.option(
     "--scenario",
@@ -28,7 +40,7 @@ SCENARIO_OPTION = click.option(
 PLAN_OUTPUT_OPTION = click.option(
     "-o",
     "--output",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=OutputPath(dir_okay=False, path_type=Path),
     required=True,
     help="Plan CSV to write.",
 )
@@ -51,6 +63,34 @@ def read_scenario(scenario_file: Path | None) -> Scenario:
         raise click.ClickException(str(error)) from None
 
 
+def check_paths(outputs=(), inputs=(), directories=()) -> None:
+    """Every command that writes calls this first, before any work: `check_outputs` (no output
+    is an input or another output; each can be written), a refusal a usage error naming the
+    option and the path."""
+    try:
+        check_outputs(outputs, inputs, directories)
+    except OutputError as error:
+        raise click.BadParameter(str(error), param_hint=f"'{error.option}'") from None
+
+
+def os_message(error: OSError, path=None) -> str:
+    """An OSError in one line: the file it concerns and why (the project's own message as is)."""
+    if error.strerror is None:
+        return str(error)
+    return f"{path if path is not None else error.filename}: {error.strerror}"
+
+
+@contextlib.contextmanager
+def writing(path):
+    """Turn an OSError while writing `path` (disk full, a device's error) into a message."""
+    try:
+        yield
+    except OSError as error:
+        if error.strerror is None:  # the project's own message (a file that exists, say)
+            raise click.ClickException(str(error)) from None
+        raise click.ClickException(f"cannot write {path}: {error.strerror}") from None
+
+
 @click.group()
 @click.version_option(package_name="uavmec")
 def main() -> None:
@@ -64,10 +104,10 @@ def scenario() -> None:
 
 
 @scenario.command("new")
-@click.argument("file", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("file", type=OutputPath(dir_okay=False, path_type=Path))
 @click.option(
     "--layout-seed",
-    type=int,
+    type=click.IntRange(min=0),
     default=None,
     help="Draw the users uniformly over the area (outside the disk) with this seed.",
 )
@@ -81,13 +121,18 @@ def scenario() -> None:
 @click.option("--force", is_flag=True, help="Replace FILE if it exists.")
 def scenario_new(file: Path, layout_seed: int | None, num_users: int | None, force: bool) -> None:
     """Write the default scenario to FILE, one comment per field."""
+    check_paths([("FILE", file)])
     chosen = Scenario()
     if layout_seed is not None:
-        chosen = with_random_users(chosen, layout_seed, num_users)
+        try:
+            chosen = with_random_users(chosen, layout_seed, num_users)
+        except ScenarioError as error:
+            raise click.BadParameter(str(error), param_hint="'--users'") from None
     elif num_users is not None:
         raise click.UsageError("--users needs --layout-seed (a random layout of K users)")
     try:
-        save_scenario(chosen, file, overwrite=force)
+        with writing(file):
+            save_scenario(chosen, file, overwrite=force)
     except FileExistsError as error:
         raise click.ClickException(str(error)) from None
     click.echo(f"wrote {file}")
@@ -100,7 +145,7 @@ def scenario_show(scenario_file: Path | None, as_json: bool) -> None:
     """Print the resolved scenario (defaults filled in)."""
     resolved = read_scenario(scenario_file)
     if as_json:
-        click.echo(json.dumps(resolved.to_dict(), indent=2))
+        click.echo(json.dumps(resolved.to_dict(), indent=2, allow_nan=False))
     else:
         click.echo(scenario_to_toml(resolved), nl=False)
 
@@ -116,7 +161,7 @@ def scenario_show(scenario_file: Path | None, as_json: bool) -> None:
 @click.option(
     "--per-slot",
     "per_slot",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=OutputPath(dir_okay=False, path_type=Path),
     default=None,
     help="Also write one row per slot (rates, data, energy, flags).",
 )
@@ -124,17 +169,23 @@ def evaluate_command(
     plan_file: Path, scenario_file: Path | None, scheme: str, as_json: bool, per_slot: Path | None
 ) -> None:
     """Judge a plan: cost, energy, delay, unfinished data and every constraint."""
+    check_paths(
+        [("--per-slot", per_slot)], [("PLAN.csv", plan_file), ("--scenario", scenario_file)]
+    )
     resolved = read_scenario(scenario_file)
     try:
         plan = Plan.from_csv(plan_file, resolved)
     except PlanError as error:
         raise click.ClickException(str(error)) from None
-    result = evaluate(resolved, plan, scheme)
+    try:
+        result = evaluate(resolved, plan, scheme)
+    except PlanError as error:
+        raise click.ClickException(f"{plan_file}: {error}") from None
     if per_slot is not None:
-        with atomic_path(per_slot) as temporary:
+        with writing(per_slot), atomic_path(per_slot) as temporary:
             result.per_slot().to_csv(temporary, index=False)
     if as_json:
-        click.echo(json.dumps(result.to_dict(), indent=2))
+        click.echo(json.dumps(result.to_dict(), indent=2, allow_nan=False))
     else:
         click.echo(format_evaluation(result, resolved, str(plan_file)))
 
@@ -173,7 +224,9 @@ def baseline() -> None:
 
 
 def _write_plan(plan: Plan, output: Path) -> None:
-    plan.to_csv(output)
+    """Write a plan to -o (checked up front with `check_paths`); a write error is a message."""
+    with writing(output):
+        plan.to_csv(output)
     click.echo(f"wrote {output} ({plan.num_slots} slots)")
 
 
@@ -182,6 +235,7 @@ def _write_plan(plan: Plan, output: Path) -> None:
 @PLAN_OUTPUT_OPTION
 def baseline_local(scenario_file: Path | None, output: Path) -> None:
     """All-local computing: every user at F_max, nothing offloaded, the UAV unused."""
+    check_paths([("-o", output)], [("--scenario", scenario_file)])
     from solvers.baselines import local_plan
 
     _write_plan(local_plan(read_scenario(scenario_file)), output)
@@ -193,6 +247,7 @@ def _heuristic_command(name: str, function_name: str, summary: str) -> None:
     @SCHEME_OPTION
     @PLAN_OUTPUT_OPTION
     def command(scenario_file: Path | None, scheme: str, output: Path) -> None:
+        check_paths([("-o", output)], [("--scenario", scenario_file)])
         import solvers.baselines
 
         generate = getattr(solvers.baselines, function_name)
@@ -242,7 +297,7 @@ def study_options(default_out: str):
             click.option(
                 "--out",
                 "out_dir",
-                type=click.Path(file_okay=False, path_type=Path),
+                type=OutputPath(file_okay=False, path_type=Path),
                 default=Path(default_out),
                 show_default=True,
                 help="Study directory (rerun to resume).",
@@ -275,10 +330,13 @@ def study_options(default_out: str):
 def _run_study(function, **kwargs) -> None:
     from studies.grid import StudyConfigError
 
+    check_paths(directories=[("--out", kwargs.get("out_dir"))])
     try:
         function(**kwargs, echo=click.echo)
     except (StudyConfigError, ScenarioError, ValueError, RuntimeError) as error:
         raise click.ClickException(str(error)) from None
+    except OSError as error:
+        raise click.ClickException(os_message(error)) from None
 
 
 class _MethodsOption(click.Option):
@@ -409,11 +467,17 @@ def study_scale(scenario_file, preset, out_dir, workers, backend, address, metho
     show_default=True,
     help="Uniform samples of the eavesdropper's disk (plus its rim and worst points).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the samples.")
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Seed of the samples.",
+)
 @click.option(
     "--out",
     "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=OutputPath(file_okay=False, path_type=Path),
     default=None,
     help="Where security.csv goes (default: the study's directory).",
 )
@@ -434,11 +498,17 @@ def study_security(study_dir, samples, seed, out_dir) -> None:
     default=None,
     help="Training episodes (default: Table IV's 1000; with --resume, the run's).",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the whole run.")
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Seed of the whole run.",
+)
 @click.option(
     "--out",
     "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=OutputPath(file_okay=False, path_type=Path),
     default=None,
     help="Run directory: checkpoint.pt, policy.pt, log.csv (default: runs/ddpg-SCHEME-seedS).",
 )
@@ -499,6 +569,7 @@ def train_command(
     if threads is not None:
         torch.set_num_threads(threads)
     out = out_dir if out_dir is not None else Path(f"runs/ddpg-{scheme}-seed{seed}")
+    check_paths(directories=[("--out", out)])
     given = {
         name: context.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
         for name in ("scheme", "seed", "shield")
@@ -532,6 +603,8 @@ def train_command(
         run = train(resolved, scheme, config, out, resume=resume)
     except (TrainingDivergedError, FileExistsError, FileNotFoundError, ValueError) as error:
         raise click.ClickException(str(error)) from None
+    except OSError as error:
+        raise click.ClickException(os_message(error)) from None
     click.echo(
         f"trained {run.episodes} episodes ({run.steps} steps) in {out}: "
         f"{run.checkpoint_path.name}, {run.policy_path.name}, {run.log_path.name}"
@@ -560,8 +633,10 @@ def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) 
 
     The scenario is the one the policy was trained on unless --scenario is given.
     """
-    from drl import greedy_plan, load_agent
+    from drl import POLICY_FILE, greedy_plan, load_agent
 
+    policy = checkpoint / POLICY_FILE if checkpoint.is_dir() else checkpoint
+    check_paths([("-o", output)], [("CHECKPOINT", policy), ("--scenario", scenario_file)])
     try:
         agent = load_agent(checkpoint)
         resolved = agent.scenario if scenario_file is None else read_scenario(scenario_file)
@@ -585,7 +660,7 @@ def bound_command(scenario_file: Path | None, scheme: str, as_json: bool) -> Non
     resolved = read_scenario(scenario_file)
     bound = lower_bound(resolved, scheme)
     if as_json:
-        click.echo(json.dumps(bound.to_dict(), indent=2))
+        click.echo(json.dumps(bound.to_dict(), indent=2, allow_nan=False))
         return
     lines = [
         f"lower bound on U_c, scheme {scheme}: {bound.value:.6g}",
@@ -608,7 +683,7 @@ def bound_command(scenario_file: Path | None, scheme: str, as_json: bool) -> Non
 @click.option(
     "--history",
     "history_file",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=OutputPath(dir_okay=False, path_type=Path),
     default=None,
     help="Also write the optimiser's record of every step (CSV).",
 )
@@ -618,7 +693,13 @@ def bound_command(scenario_file: Path | None, scheme: str, as_json: bool) -> Non
     default=None,
     help="Most BCD rounds [default: SCASettings' 20].",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the window grid.")
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Seed of the window grid.",
+)
 @click.option(
     "--start",
     "start_file",
@@ -646,12 +727,12 @@ def optimize_command(
 
     from solvers.sca import NoFeasiblePlanError, SCASettings, optimize
 
+    check_paths(
+        [("-o", output), ("--history", history_file)],
+        [("--start", start_file), ("--scenario", scenario_file)],
+    )
     resolved = read_scenario(scenario_file)
     start = None
-    if start_file is not None and start_file.resolve() == Path(output).resolve():
-        raise click.BadParameter(
-            f"{output} is the start plan; write the polished plan to another file", param_hint="-o"
-        )
     if start_file is not None:
         try:
             start = Plan.from_csv(start_file, resolved)
@@ -675,7 +756,8 @@ def optimize_command(
         progress.setLevel(level)
     _write_plan(result.plan, output)
     if history_file is not None:
-        result.write_history(history_file)
+        with writing(history_file):
+            result.write_history(history_file)
         click.echo(f"wrote {history_file} ({len(result.history)} records)")
     timings = result.timings
     origin = result.start_method if start_file is None else str(start_file)

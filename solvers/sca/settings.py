@@ -29,7 +29,8 @@ class SolverAttempt:
 # mostly stopping short of the gap ("AlmostSolved"). Then
 # Clarabel again with more iterations and stronger regularisation, what helps when it stops
 # with InsufficientProgress; then ECOS, the other installed solver with exponential cones (SCS
-# is no fallback: on these subproblems it is slow and 10-23% off, see the issue).
+# is no fallback: on these subproblems it is slow and 10-23% off, see the issue). Every solver
+# named here is a core dependency in pyproject.toml, so every install solves the same way.
 DEFAULT_SOLVER_ATTEMPTS = (
     SolverAttempt(
         cp.CLARABEL,
