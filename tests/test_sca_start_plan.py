@@ -220,5 +220,6 @@ def test_cli_refuses_to_overwrite_its_start_plan(tmp_path):
     shared_hover_plan(Scenario()).to_csv(plan)
     before = plan.read_bytes()
     result = CliRunner().invoke(main, ["optimize", "--start", str(plan), "-o", str(plan)])
-    assert result.exit_code == 2 and "is the start plan" in result.output
+    assert result.exit_code == 2 and "--start" in result.output
+    assert "it would replace that input" in result.output
     assert plan.read_bytes() == before
