@@ -323,6 +323,7 @@ def test_a_garbage_checkpoint_is_named_in_the_projects_words(run, tmp_path, cont
     result = run("rollout", path, "-o", tmp_path / "p.csv")
     _no_traceback(result)
     assert "file an issue" not in result.output
+    assert result.output.count(str(path)) == 1  # the file named once, not twice
 
 
 # --- 5. the solver chain of the core install --------------------------------------------------

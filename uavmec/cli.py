@@ -642,7 +642,10 @@ def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) 
         resolved = agent.scenario if scenario_file is None else read_scenario(scenario_file)
         plan = greedy_plan(agent, resolved)
     except (OSError, ValueError, RuntimeError) as error:
-        raise click.ClickException(f"{checkpoint}: {error}") from None
+        text = str(error)  # the loader's messages name the file already; others get it here
+        raise click.ClickException(
+            text if str(checkpoint) in text else f"{checkpoint}: {text}"
+        ) from None
     _write_plan(plan, output)
     click.echo(format_evaluation(evaluate(resolved, plan, agent.scheme), resolved, str(output)))
 
