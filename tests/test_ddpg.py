@@ -60,7 +60,24 @@ def quick_config(**changes) -> DDPGConfig:
 
 
 def read_log(path, name=LOG_FILE) -> pd.DataFrame:
-    return pd.read_csv(path / name).drop(columns="wall_time_s", errors="ignore")
+    # The Python parser reads each number with float(): back as the float64 that was written.
+    log = pd.read_csv(path / name, engine="python")
+    return log.drop(columns="wall_time_s", errors="ignore")
+
+
+def assert_same_log(left: pd.DataFrame, right: pd.DataFrame) -> None:
+    """The same log to the bit: no tolerance (`assert_frame_equal` allows rtol 1e-5 by default)."""
+    pd.testing.assert_frame_equal(left, right, check_exact=True)
+
+
+def test_same_log_is_exact():
+    log = pd.DataFrame({"episode": [1, 2], "cost": [1234.5678, 98.765]})
+    assert_same_log(log, log.copy())
+    nudged = log.copy()
+    nudged.loc[1, "cost"] *= 1 + 5e-6  # passes assert_frame_equal's default rtol of 1e-5
+    pd.testing.assert_frame_equal(log, nudged)
+    with pytest.raises(AssertionError):
+        assert_same_log(log, nudged)
 
 
 # --- configuration and pieces ---------------------------------------------------------------
@@ -263,7 +280,7 @@ def test_the_same_seed_gives_the_same_log(small, tmp_path):
         train(small, "tdma", config, tmp_path / name, progress=False)
     train(small, "tdma", dataclasses.replace(config, seed=2), tmp_path / "c", progress=False)
     first, second, other = (read_log(tmp_path / name) for name in "abc")
-    pd.testing.assert_frame_equal(first, second)
+    assert_same_log(first, second)
     assert not first.equals(other)
 
 
@@ -287,9 +304,7 @@ def test_resume_after_an_interruption_continues_the_run(small, tmp_path):
     resumed = train(small, "noma", config, tmp_path / "cut", resume=True, progress=False)
     assert resumed.episodes == 5
     for name in (LOG_FILE, GREEDY_LOG_FILE):
-        pd.testing.assert_frame_equal(
-            read_log(tmp_path / "cut", name), read_log(tmp_path / "whole", name)
-        )
+        assert_same_log(read_log(tmp_path / "cut", name), read_log(tmp_path / "whole", name))
     # A finished run can be extended.
     longer = dataclasses.replace(config, episodes=6)
     assert train(small, "noma", longer, tmp_path / "cut", resume=True, progress=False).episodes == 6
@@ -304,9 +319,7 @@ def test_a_twin_critic_run_checkpoints_and_resumes(small, tmp_path):
     assert {"critic2", "critic2_target"} <= set(torch.load(cut.checkpoint_path)["agent"])
     train(small, "noma", config, tmp_path / "cut", resume=True, progress=False)
     for name in (LOG_FILE, GREEDY_LOG_FILE):
-        pd.testing.assert_frame_equal(
-            read_log(tmp_path / "cut", name), read_log(tmp_path / "whole", name)
-        )
+        assert_same_log(read_log(tmp_path / "cut", name), read_log(tmp_path / "whole", name))
     single = dataclasses.replace(config, twin_critic=False)
     with pytest.raises(ValueError, match="twin_critic = True, not False"):
         train(small, "noma", single, tmp_path / "cut", resume=True, progress=False)

@@ -220,21 +220,50 @@ def test_reward_is_offload_reward_minus_penalties_minus_cost(scenario):
     assert info["reward_offload"] == pytest.approx(2.5e-7 * flows.offloaded_bits[-1].sum())
 
 
+# Kinds the environment's action scaling rules out: the action is clipped to the unit box and
+# scaled to at most V_max, P_max and F_max (never below 0), and the end of each step is projected
+# onto the altitude band and the area (a projection onto a convex set holding the start cannot
+# lengthen the step), so speed, altitude, power and frequency hold in every slot.
+UNBREAKABLE_KINDS = ("speed", "altitude", "power", "frequency")
+
+
 def test_info_flags_every_kind_of_violation_as_evaluate_counts_it(scenario):
-    env = UavMecEnv(scenario, scheme="tdma")
+    """Unshielded, from a start 21 m from the disk, with a server of 6 GHz and 2 kJ: the first
+    step breaks d_min, random actions break secrecy and the server's CPU in some slots but not
+    all, and the last slot overruns the energy budget."""
+    edge_x = scenario.eve_centre[0] - scenario.eve_radius_m - 21.0
+    breakable = dataclasses.replace(
+        scenario,
+        uav_start_m=(edge_x, scenario.eve_centre[1], 100.0),
+        max_uav_cpu_hz=6e9,
+        uav_energy_budget_j=2000.0,
+    )
+    env = UavMecEnv(breakable, scheme="tdma", shield="none")
     env.reset(seed=5)
     rng = np.random.default_rng(5)
+    scripted = [
+        action(env, speed=0.25, polar=0.5, azimuth=0.0, power=0.0),  # 2.5 m towards the disk
+        action(env, speed=1.0, polar=0.5, azimuth=0.5, power=1.0),  # away, every user at P_max
+    ]
     infos = []
-    for _ in range(60):
-        *_, terminated, truncated, info = env.step(rng.uniform(size=13).astype(np.float32))
+    for step in range(60):
+        a = scripted[step] if step < len(scripted) else rng.uniform(size=13).astype(np.float32)
+        *_, terminated, truncated, info = env.step(a)
         infos.append(info)
         if terminated or truncated:
             break
+    assert terminated and not truncated
     trace = env.episode_evaluation().trace
     for kind in VIOLATION_KINDS:
         amount = violation_amount(kind, trace.flows.violations, trace.uav_energy_overrun_j)
         per_slot = amount.reshape(len(infos), -1).max(axis=1) > 0.0
-        assert [info[f"violates_{kind}"] for info in infos] == per_slot.tolist(), kind
+        flags = [info[f"violates_{kind}"] for info in infos]
+        assert flags == per_slot.tolist(), kind
+        if kind in UNBREAKABLE_KINDS:
+            assert not any(flags), kind
+        else:  # broken in some slot and kept in another: neither list is all one value
+            assert 0 < sum(flags) < len(flags), (kind, flags)
+    assert infos[0]["violates_collision"] and infos[-1]["violates_uav_energy"]
 
 
 def test_collision_costs_kappa_ac(scenario):

@@ -79,36 +79,116 @@ def test_secrecy_rate_at_most_rate_at_uav(rate_s, seed):
     assert_allclose(secrecy, np.maximum(at_uav - at_eve, 0.0))
 
 
-def _disk_points(scenario, rng, count):
-    """Uniform samples of the disk, plus its rim in 64 directions."""
-    radius = scenario.eve_radius_m * np.sqrt(rng.uniform(size=count))
+def _into_disk(points, centre, radius):
+    """Points pulled radially onto the disk where rounding left them just outside it."""
+    offset = points - centre
+    norm = np.hypot(offset[..., 0], offset[..., 1])
+    scale = np.where(norm > radius, radius / np.where(norm > 0.0, norm, 1.0), 1.0)
+    return centre + offset * scale[..., None]
+
+
+def _disk_points(scenario, users, rng, count):
+    """Positions of E in its disk where the bound is most likely to break.
+
+    Uniform samples, the rim in 64 directions and the centre; each user's nearest point of the
+    disk (its nearest rim point, or the user itself inside the disk), where h^ub_{k,E} is
+    attained; and each pair's perpendicular bisector inside the disk, on it and just off it to
+    either side, where E's SIC order between the two users flips.
+    """
+    centre = scenario.eve_centre
+    radius = scenario.eve_radius_m
+    r = radius * np.sqrt(rng.uniform(size=count))
     angle = rng.uniform(0.0, 2 * np.pi, size=count)
     rim = np.linspace(0.0, 2 * np.pi, 64, endpoint=False)
-    radius = np.concatenate([radius, np.full(64, scenario.eve_radius_m), [0.0]])
+    r = np.concatenate([r, np.full(64, radius), [0.0]])
     angle = np.concatenate([angle, rim, [0.0]])
-    return scenario.eve_centre + np.stack([radius * np.cos(angle), radius * np.sin(angle)], -1)
+    points = [centre + np.stack([r * np.cos(angle), r * np.sin(angle)], -1)]
+    offset = users - centre
+    norm = np.hypot(offset[:, 0], offset[:, 1])
+    toward = offset / np.where(norm > 0.0, norm, 1.0)[:, None]
+    points.append(centre + toward * np.minimum(norm, radius)[:, None])
+    points.append(users[norm <= radius])
+    along = np.linspace(-1.0, 1.0, 11)
+    nudge = np.array([-1.0, 0.0, 1.0]) * 1e-6 * max(radius, 1.0)
+    for k in range(len(users)):
+        for z in range(k + 1, len(users)):
+            gap = users[k] - users[z]
+            separation = np.hypot(*gap)
+            if separation == 0.0:
+                continue
+            normal = gap / separation
+            foot_distance = np.dot(centre - 0.5 * (users[k] + users[z]), normal)
+            half_chord = np.sqrt(max(radius**2 - foot_distance**2, 0.0))
+            if abs(foot_distance) > radius:
+                continue
+            foot = centre - foot_distance * normal
+            chord = foot + np.outer(along * half_chord, [-normal[1], normal[0]])
+            points.append((chord[:, None, :] + nudge[None, :, None] * normal).reshape(-1, 2))
+    return _into_disk(np.concatenate(points), centre, radius)
 
 
-@settings(max_examples=60, deadline=None)
+def _near_tangent_pair(scenario, rng, depth):
+    """Two users whose perpendicular bisector cuts the disk at `depth` r_E from its centre.
+
+    The centre lies on U_k's side: U_z is weaker than U_k at E everywhere in the disk except a
+    thin cap past the bisector, which a rule that compares the bisector's distance with less
+    than r_E wrongly ignores.
+    """
+    angle = rng.uniform(0.0, 2 * np.pi)
+    normal = np.array([np.cos(angle), np.sin(angle)])
+    tangent = np.array([-normal[1], normal[0]])
+    radius = scenario.eve_radius_m
+    midpoint = scenario.eve_centre + depth * radius * normal
+    midpoint = midpoint + rng.uniform(-2.0, 2.0) * radius * tangent
+    half = rng.uniform(0.5, 3.0) * radius
+    return np.stack([midpoint - half * normal, midpoint + half * normal])
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(
     seed=st.integers(0, 2**32 - 1),
     num_users=st.integers(1, 8),
-    radius=st.floats(0.0, 120.0),
-    jammer_power=st.floats(0.0, 0.5),
+    point_disk=st.booleans(),
+    jammer_off=st.booleans(),
+    inside=st.integers(0, 3),
+    tangent_pair=st.booleans(),
     noma=st.booleans(),
 )
 def test_worst_case_eve_rate_bounds_every_position_in_the_disk(
-    scenario, seed, num_users, radius, jammer_power, noma
+    scenario, seed, num_users, point_disk, jammer_off, inside, tangent_pair, noma
 ):
+    # R^ub_{k,E} >= R_{k,E} wherever E is in its disk. Hypothesis picks the kind of case: a disk
+    # of radius 0 or not, the jammer off (its floor hides SIC-order errors) or on, up to 3 users
+    # inside the disk (the clip at zero), a pair whose bisector just cuts the disk; the seed
+    # draws the values, E's altitude, the jammer's position and the noise among them.
     rng = np.random.default_rng(seed)
-    varied = dataclasses.replace(scenario, eve_radius_m=radius, jammer_power_w=jammer_power)
+    radius = 0.0 if point_disk else rng.uniform(1.0, 120.0)
+    varied = dataclasses.replace(
+        scenario,
+        eve_radius_m=radius,
+        jammer_power_w=0.0 if jammer_off else rng.uniform(0.0, 0.5),
+        jammer_xy_m=tuple(rng.uniform(0.0, 500.0, size=2)),
+        eve_altitude_m=rng.uniform(10.0, 300.0),
+        noise_at_eve_w=10.0 ** rng.uniform(-16.0, -10.0),
+    )
     users = random_users(varied, rng, num_users)
+    moved = min(inside, num_users)
+    r = radius * np.sqrt(rng.uniform(size=moved))
+    angle = rng.uniform(0.0, 2 * np.pi, size=moved)
+    users[:moved] = varied.eve_centre + np.stack([r * np.cos(angle), r * np.sin(angle)], -1)
+    # Not for a disk of radius 0: there such a pair ties exactly at E and rounding decides.
+    tangent_pair = tangent_pair and num_users >= 2 and not point_disk
+    if tangent_pair:
+        depth = 1.0 - 10.0 ** rng.uniform(-4.0, 0.0)
+        users[-2:] = _near_tangent_pair(varied, rng, depth)
     power = rng.uniform(0.0, varied.max_tx_power_w, size=num_users)
     power[rng.uniform(size=num_users) < 0.2] = 0.0
+    if tangent_pair:
+        power[-2:] = rng.uniform(0.5, 1.0, size=2) * varied.max_tx_power_w
     bound = eve_worst_case_sinr(
         eve_channels(varied, users), power, varied.jammer_power_w, varied.noise_at_eve_w, noma=noma
     )
-    eve_xy = _disk_points(varied, rng, 400)
+    eve_xy = _disk_points(varied, users, rng, 400)
     actual = eve_actual_sinr(varied, eve_xy, power, users, noma=noma)
     assert actual.shape == (eve_xy.shape[0], num_users)
     assert (rate_bps(actual, 1e6) <= rate_bps(bound, 1e6) * (1 + 1e-12) + 1e-9).all()

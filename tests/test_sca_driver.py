@@ -40,16 +40,43 @@ def test_paper_scenario_plan_is_feasible_and_beats_local_and_the_start(paper_run
     assert result.cost < result.start_cost  # the optimiser improves on its heuristic start
 
 
-@pytest.mark.parametrize("scheme", ["noma", "tdma"])
-def test_true_cost_never_increases_over_accepted_iterations(paper_runs, scheme):
-    history = paper_runs[scheme].history
+def raises_above_the_best(history) -> int:
+    """How many accepted steps have a true cost above the best so far (merit fell, cost rose)."""
+    best, raised = math.inf, 0
+    for record in history:
+        if record.accepted:
+            raised += record.true_cost > best
+            best = min(best, record.true_cost)
+    return raised
+
+
+def assert_best_cost_never_increases(result):
+    history = result.history
     best = [record.best_cost for record in history]
     assert all(later <= earlier for earlier, later in itertools.pairwise(best))
     # The best plan is the cheapest accepted iterate, and it is the one returned.
     accepted = [record.true_cost for record in history if record.accepted]
-    assert best[-1] == min(accepted) == paper_runs[scheme].cost
+    assert best[-1] == min(accepted) == result.cost
     # Accepted iterates are feasible: the model found no violation in them.
     assert all(record.worst_violation == 0.0 for record in history if record.accepted)
+
+
+# Layout 7 under NOMA accepts steps whose merit falls while the true cost rises (4 of them, by
+# up to 0.016), which the paper NOMA run of 3 rounds never does: without it, dropping the driver's
+# `candidate.cost < best.cost` check goes unseen in NOMA.
+RAISING_LAYOUTS = {"noma": (7,), "tdma": ()}
+
+
+@pytest.mark.parametrize("scheme", ["noma", "tdma"])
+def test_true_cost_never_increases_over_accepted_iterations(paper_runs, scheme):
+    results = [paper_runs[scheme]] + [
+        optimize(with_random_users(Scenario(), seed), scheme, LAYOUT_SETTINGS[scheme])
+        for seed in RAISING_LAYOUTS[scheme]
+    ]
+    # The guard is exercised: some accepted step costs more than the best before it.
+    assert sum(raises_above_the_best(result.history) for result in results) > 0
+    for result in results:
+        assert_best_cost_never_increases(result)
 
 
 def test_history_has_a_record_per_step_and_timings_add_up(paper_runs):
@@ -83,6 +110,7 @@ def test_random_layouts_plan_is_feasible_and_beats_local(seed, scheme):
     scenario = with_random_users(Scenario(), seed)
     result = optimize(scenario, scheme, LAYOUT_SETTINGS[scheme])
     assert_feasible_and_better_than_local(scenario, result, scheme)
+    assert_best_cost_never_increases(result)
 
 
 def test_when_every_solve_fails_the_start_is_kept_and_reported():
