@@ -8,6 +8,7 @@ no long computation ends in an unwritable path.
 
 from __future__ import annotations
 
+import codecs
 import contextlib
 import os
 import secrets
@@ -200,3 +201,21 @@ def check_outputs(outputs=(), inputs=(), directories=()) -> None:
         if os.path.exists(path) and not os.path.isdir(path):
             raise OutputError(option, f"{path} is not a directory")
         _check_folder(option, path, Path(os.path.realpath(path)))
+
+
+def read_utf8_text(path, error: type[Exception], what: str, form: str) -> str:
+    """The text of the input file `path`, UTF-8 with an optional byte-order mark (editors on
+    Windows write one); an unreadable or non-UTF-8 file raises `error` naming the path, `what`
+    it is ("plan file") and the byte at fault, and says that it should be `form` text."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as cause:
+        raise error(f"cannot read {what} {path}: {cause}") from cause
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as cause:
+        at = cause.start + (3 if raw.startswith(codecs.BOM_UTF8) else 0)
+        raise error(
+            f"{path}: not UTF-8 text (byte {at} is {raw[at : at + 1]!r}); a {what} is {form}"
+        ) from None

@@ -21,7 +21,6 @@ that no figure of an evaluation is ever infinite or NaN.
 
 from __future__ import annotations
 
-import codecs
 import csv
 import dataclasses
 import io
@@ -32,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from model.atomic import atomic_path
+from model.atomic import atomic_path, read_utf8_text
 
 __all__ = ["PLAN_LIMITS", "Plan", "PlanError", "plan_columns"]
 
@@ -195,18 +194,7 @@ class Plan:
 
 def _read_table(path: Path) -> pd.DataFrame:
     """The plan file's cells as strings, every row checked to have one cell per column."""
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise PlanError(f"cannot read plan file {path}: {error}") from error
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as error:
-        at = error.start + (3 if raw.startswith(codecs.BOM_UTF8) else 0)
-        raise PlanError(
-            f"{path}: not UTF-8 text (byte {at} is {raw[at : at + 1]!r}); a plan file is CSV "
-            "text in UTF-8"
-        ) from None
+    text = read_utf8_text(path, PlanError, "plan file", "CSV text in UTF-8")
     reader = csv.reader(io.StringIO(text, newline=""))
     rows, lines = [], []  # lines: where each row ends, counting the header as line 1
     try:

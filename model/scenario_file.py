@@ -8,14 +8,13 @@ everything else is in the unit its key ends with. Unknown sections or keys are e
 
 from __future__ import annotations
 
-import codecs
 import dataclasses
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from model.atomic import atomic_write_text
+from model.atomic import atomic_write_text, read_utf8_text
 from model.scenario import Scenario, ScenarioError
 from model.units import dbm_to_watt, watt_to_dbm
 
@@ -103,19 +102,7 @@ def load_scenario(path) -> Scenario:
         scenario rejects (see `scenario_from_mapping`).
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise ScenarioError(f"cannot read scenario file {path}: {error}") from error
-    try:
-        # A byte-order mark is allowed, as in plan files (editors on Windows write one).
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as error:
-        at = error.start + (3 if raw.startswith(codecs.BOM_UTF8) else 0)
-        raise ScenarioError(
-            f"{path}: not UTF-8 text (byte {at} is {raw[at : at + 1]!r}); a scenario file is "
-            "TOML, which is UTF-8 text"
-        ) from None
+    text = read_utf8_text(path, ScenarioError, "scenario file", "TOML, which is UTF-8 text")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
