@@ -131,8 +131,6 @@ scenarios = st.builds(
 
 @settings(
     max_examples=50,
-    deadline=None,
-    derandomize=True,
     database=None,
     suppress_health_check=[HealthCheck.too_slow],
 )

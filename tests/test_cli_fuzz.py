@@ -102,8 +102,6 @@ def _snapshot(root) -> dict:
 
 @settings(
     max_examples=60,
-    derandomize=True,
-    deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 @given(

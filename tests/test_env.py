@@ -200,24 +200,43 @@ def test_altitude_and_area_are_kept_by_projection_and_counted(scenario):
 
 
 # --- the reward -----------------------------------------------------------------------------
-def test_reward_is_offload_reward_minus_penalties_minus_cost(scenario):
-    env = UavMecEnv(scenario, shield="none")
-    env.reset()
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        _, reward, *_, info = env.step(rng.uniform(size=13).astype(np.float32))
-        parts = (
-            info["reward_offload"]
-            - info["penalty_collision"]
-            - info["penalty_uav_cpu"]
-            - info["penalty_unfinished"]
-            - info["cost"]
-        )
-        assert reward == pytest.approx(parts, abs=1e-12)
-    flows = env.episode_evaluation().trace.flows
-    assert info["cost"] == flows.cost[-1]
-    # r_off = kappa_f delta_t sum_k R^sec_k of the credited (secure) transmissions
-    assert info["reward_offload"] == pytest.approx(2.5e-7 * flows.offloaded_bits[-1].sum())
+def test_reward_is_the_papers_reward_of_what_evaluate_says_happened(scenario):
+    """r(n) = r_off(n) + r_p(n) - U_c(n), rebuilt from `evaluate` of the exported plan (not from
+    the environment's own info) with Table IV's kappa_f = 2.5e-7, kappa_ac = 1, kappa_rc = 10,
+    zeta = 1e-7. The start 21 m from the disk, a 6 GHz server and a 2 kJ budget make every term
+    nonzero in some slot: a collision, the server's CPU exceeded, and the energy spent with data
+    left (kappa_er at the last slot)."""
+    edge_x = scenario.eve_centre[0] - scenario.eve_radius_m - 21.0
+    breakable = dataclasses.replace(
+        scenario,
+        uav_start_m=(edge_x, scenario.eve_centre[1], 100.0),
+        max_uav_cpu_hz=6e9,
+        uav_energy_budget_j=2000.0,
+    )
+    env = UavMecEnv(breakable, scheme="tdma", shield="none")
+    env.reset(seed=5)
+    rng = np.random.default_rng(5)
+    rewards = [env.step(action(env, speed=0.25, polar=0.5, azimuth=0.0, power=1.0))[1]]
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, reward, terminated, truncated, _ = env.step(rng.uniform(size=13).astype(np.float32))
+        rewards.append(reward)
+    assert terminated and not truncated
+    trace = evaluate(breakable, env.export_plan(), "tdma").trace
+    flows, violations = trace.flows, trace.flows.violations
+    assert trace.uav_energy_left_j[-1] <= 0.0 and trace.remaining_bits[-1].sum() > 0.0
+
+    offload = 2.5e-7 * flows.offloaded_bits.sum(axis=1)  # delta_t R^sec_k of the credited users
+    def broken(kind):  # lambda_ac(n), lambda_rc(n): the slot breaks the constraint
+        amount = violation_amount(kind, violations, trace.uav_energy_overrun_j)
+        return amount.reshape(len(rewards), -1).max(axis=1) > 0.0
+
+    collided, over_cpu = broken("collision"), broken("uav_cpu")
+    unfinished = np.zeros(len(rewards))
+    unfinished[-1] = 1e-7 * trace.remaining_bits[-1].sum()
+    expected = offload - 1.0 * collided - 10.0 * over_cpu - unfinished - flows.cost
+    assert collided.any() and over_cpu.any() and not over_cpu.all() and offload.any()
+    assert_allclose(rewards, expected, rtol=1e-12, atol=1e-12)
 
 
 # Kinds the environment's action scaling rules out: the action is clipped to the unit box and

@@ -26,7 +26,7 @@ def _play(env, rng, steps=10_000):
     raise AssertionError("the episode did not end")
 
 
-@settings(max_examples=12, deadline=None, derandomize=True)
+@settings(max_examples=12)
 @given(
     layout_seed=st.integers(0, 10_000),
     scheme=st.sampled_from(["noma", "tdma"]),

@@ -58,13 +58,23 @@ def random_plan(scenario, rng, slots=120):
     return Plan(positions, power, cpu)
 
 
+@pytest.mark.parametrize("mission", ["served", "ends early", "overruns"])
 @pytest.mark.parametrize("scheme", ["noma", "tdma"])
-def test_evaluate_is_the_sequential_rollout_to_the_bit(scenario, rng, scheme):
+def test_evaluate_is_the_sequential_rollout_to_the_bit(scenario, rng, scheme, mission):
     # Small tasks so that users finish at different slots and the fixed point needs passes.
     small = dataclasses.replace(scenario, task_bits=8e6)
     plan = random_plan(small, rng)
+    if mission == "ends early":  # the UAV leaves at slot 70; the users finish locally
+        plan = dataclasses.replace(plan, uav_serving=np.arange(plan.num_slots) < 70)
+    if mission == "overruns":  # the budget is spent near slot 60 and overrun from then on
+        small = dataclasses.replace(small, uav_energy_budget_j=60 * 90.0)
     result = evaluate(small, plan, scheme)
     trace = result.trace
+    overrun_slots = int((trace.uav_energy_overrun_j > 0).sum())
+    assert overrun_slots > 30 if mission == "overruns" else overrun_slots == 0
+    if mission == "ends early":
+        offloaded = trace.flows.offloaded_bits
+        assert offloaded[:70].sum() > 0 and offloaded[70:].sum() == 0
     # NOMA couples the users through interference, so finishing users change the others' rates;
     # TDMA does not, and its second pass only confirms the first.
     assert trace.passes > 2 if scheme == "noma" else trace.passes == 2
@@ -78,6 +88,7 @@ def test_evaluate_is_the_sequential_rollout_to_the_bit(scenario, rng, scheme):
             plan.positions_m[n + 1],
             plan.tx_power_w[n],
             plan.cpu_hz[n],
+            plan.uav_serving[n],
             scheme=scheme,
         )
         for name in outcome.flows._fields[:-1]:

@@ -144,7 +144,7 @@ def _near_tangent_pair(scenario, rng, depth):
     return np.stack([midpoint - half * normal, midpoint + half * normal])
 
 
-@settings(max_examples=200, deadline=None, derandomize=True)
+@settings(max_examples=200)
 @given(
     seed=st.integers(0, 2**32 - 1),
     num_users=st.integers(1, 8),

@@ -36,7 +36,7 @@ def _broken(violations: SlotViolations) -> dict[str, float]:
     return {name: float(np.max(v)) for name, v in violations._asdict().items() if np.any(v > 0)}
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+@settings(max_examples=40)
 @given(
     layout_seed=st.integers(0, 10_000),
     scheme=SCHEMES,

@@ -103,7 +103,7 @@ def surrogate_at(lay, gain, expansion_w, point_w, schedule, noma):
     return lower.value * units.rate_bps, upper.value * units.rate_bps
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60)
 @given(
     seed=st.integers(0, 2**32 - 1),
     noma=st.booleans(),
@@ -135,6 +135,35 @@ def test_secrecy_surrogate_bounds_the_model_and_is_tight_at_the_expansion(seed, 
     # A silent pair's surrogate is the constant 0: the model's secrecy rate of a silent user.
     assert_allclose(lower[~schedule], 0.0, atol=1e-9)
     assert_allclose(upper[~schedule], 0.0, atol=1e-9)
+
+
+@settings(max_examples=40)
+@given(seed=st.integers(0, 2**32 - 1), noma=st.booleans())
+def test_secrecy_surrogates_touch_the_model_to_first_order(seed, noma):
+    """Their value at the expansion is R0 by construction (every argument is 1 there); what
+    makes SCA converge to a stationary point of the real problem is that they are tangent to
+    the model there. One-sided changes from p0 to p0 + eps d and to p0 - eps d along a random
+    direction (each side on its own, so a kink cannot hide as it would in a central difference):
+    the surrogates' and the model's agree to O(eps^2), for every scheduled user."""
+    rng, lay, gain, _ = random_case(seed, 6)
+    p_max = SCENARIO.max_tx_power_w
+    schedule = rng.random(gain.shape) < 0.7
+    expansion = rng.uniform(0.05, 1.0, gain.shape) * p_max * schedule
+    direction = rng.uniform(-1.0, 1.0, gain.shape) * schedule
+    step = 1e-5 * p_max
+
+    def surrogates(p):
+        return surrogate_at(lay, gain, expansion, p, schedule, noma)
+
+    base_model = model_rate_difference_bps(lay, gain, expansion, noma)
+    base_lower, base_upper = surrogates(expansion)
+    for side in (1.0, -1.0):
+        point = expansion + side * step * direction
+        model = model_rate_difference_bps(lay, gain, point, noma) - base_model
+        lower, upper = surrogates(point)
+        scale = np.abs(model).max() + 1e-3  # bit/s over the step
+        for bound in (lower - base_lower, upper - base_upper):
+            assert_allclose(bound[schedule], model[schedule], rtol=1e-3, atol=1e-3 * scale)
 
 
 def test_position_gradient_is_the_first_order_change_of_the_model_rate():
@@ -187,7 +216,7 @@ def test_distance_to_disk_gradient_matches_finite_differences():
     assert_allclose(distance_to_disk_gradient([290.0, 150.0, 100.0], *args), 0.0)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100)
 @given(
     expansion=st.tuples(*[st.floats(0.0, 500.0)] * 2, st.floats(100.0, 150.0)),
     point=st.tuples(*[st.floats(0.0, 500.0)] * 2, st.floats(100.0, 150.0)),
@@ -215,7 +244,7 @@ def least_induced_slack(y0, step0_m, step_m, scenario):
     return brentq(gap, 1e-6, high)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100)
 @given(speed0=st.floats(0.0, 20.0), speed=st.floats(0.0, 20.0), angle=st.floats(0.0, 2 * np.pi))
 def test_propulsion_bound_is_above_the_model_and_tight_at_the_expansion(speed0, speed, angle):
     """blade + P_i y + parasite >= model.propulsion.propulsion_power_w, equal at the expansion."""

@@ -28,7 +28,7 @@ def future_cost(weights, deliveries, x):
     return float(weights @ np.maximum(x - reached, 0.0))
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100)
 @given(
     seed=st.integers(0, 2**32 - 1),
     slots=st.integers(0, 40),

@@ -6,8 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from model.evaluate import VIOLATION_KINDS
+from model.evaluate import VIOLATION_KINDS, rollout
 from model.plan import Plan
+from model.rates import eve_actual_sinr
 from model.scenario_file import scenario_to_toml
 from studies.grid import Cell, CellResult, StudyConfigError, prepare_study_dir, run_grid
 from studies.security import eavesdropper_positions, insecure_fraction
@@ -85,7 +86,19 @@ def test_security_of_secure_and_insecure_plans(scenario):
     path = np.vstack([scenario.uav_start, np.linspace(scenario.uav_start, centre, slots + 1)[1:]])
     loud = Plan(path, np.full((slots, 5), 0.1), np.zeros((slots, 5)))
     count, fraction, worst = insecure_fraction(scenario, loud, "noma", positions)
-    assert count == 20 and fraction > 0.0 and worst >= fraction
+    # The same counts one position and one transmission at a time, E's rate written out:
+    # B log2(1 + SINR_E) at the actual position, against R^sec_min.
+    sent_rate = rollout(scenario, loud, "noma").flows.rate_at_uav_bps
+    below = np.zeros(len(positions), dtype=int)
+    for i, eve_xy in enumerate(positions):
+        for n in range(slots):
+            sinr = eve_actual_sinr(scenario, eve_xy, loud.tx_power_w[n])
+            for k in range(5):
+                at_eve = scenario.bandwidth_hz * np.log2(1.0 + sinr[k])
+                below[i] += sent_rate[n, k] - at_eve < scenario.min_secrecy_rate_bps
+    assert count == 20 and 0 < below.sum() and below.max() < count  # neither none nor all
+    assert fraction == pytest.approx(below.sum() / (count * len(positions)), rel=1e-12)
+    assert worst == pytest.approx(below.max() / count, rel=1e-12)
 
 
 def test_a_method_without_a_plan_is_a_row_not_a_crash(scenario):

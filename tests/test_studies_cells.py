@@ -135,10 +135,8 @@ def _start_holder(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 60
-    while not (tmp_path / "started").exists():
+    while not (tmp_path / "started").exists():  # no clock: the holder either starts or exits
         assert process.poll() is None, process.communicate()
-        assert time.monotonic() < deadline, "the holder never started its cell"
         time.sleep(0.02)
     return process, study, gate
 

@@ -220,8 +220,7 @@ def test_ddpg_and_its_peers_take_ddpg_config_defaults():
     ],
 )
 def test_a_peer_refuses_settings_of_the_other_kind(method, settings, message):
-    if optional_methods_missing([method]):
-        pytest.skip("stable-baselines3 is not installed")
+    assert optional_methods_missing([method]) == {}  # the dev extra has stable-baselines3
     with pytest.raises(ValueError, match=message):
         METHODS[method].run(Scenario(), "noma", 0, settings)
 

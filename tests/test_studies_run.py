@@ -1,10 +1,8 @@
 """The studies end to end: the quick presets, resume after a real kill, and the backends."""
 
-import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -107,35 +105,48 @@ def test_scale_quick(tmp_path):
     assert (tmp_path / "scale.png").exists() and (tmp_path / "scale.csv").exists()
 
 
+# The study's own CLI, run with a cell function that SIGKILLs its process when the cell after
+# `argv[1]` finished ones starts: the kill lands at the same cell on every machine, however fast.
+_KILLED_AFTER = """
+import os, signal, sys
+import studies.compare
+from uavmec.cli import main
+
+limit, real, calls = int(sys.argv[1]), studies.compare.run_cell, []
+
+def run_cell_then_die(cell, config, scenario_toml):
+    if len(calls) == limit:
+        os.kill(os.getpid(), signal.SIGKILL)
+    calls.append(cell)
+    return real(cell, config, scenario_toml)
+
+studies.compare.run_cell = run_cell_then_die
+sys.argv = ["uavmec", *sys.argv[2:]]
+main()
+"""
+
+
 def test_a_killed_study_resumes_without_recomputing(tmp_path):
     out = tmp_path / "study"
-    command = [
-        sys.executable,
-        "-m",
-        "uavmec.cli",
-        "study",
-        "compare",
-        "--preset",
-        "quick",
-        "--out",
-        str(out),
-        "--workers",
-        "1",
-    ]
-    process = subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True
-    )
-    cells = out / "cells"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(cells.glob("*.json"))) < 10:
-        time.sleep(0.05)
-    os.killpg(process.pid, signal.SIGKILL)
-    process.wait()
-    finished = {p: p.stat().st_mtime_ns for p in cells.glob("*.json")}
+    arguments = ["study", "compare", "--preset", "quick", "--out", str(out), "--workers", "1"]
     total = len(compare_cells(PRESETS["quick"]))
-    assert 10 <= len(finished) < total, "the kill should land mid-study"
-    again = subprocess.run(command, capture_output=True, text=True, check=True)
-    assert f"resuming: {len(finished)} of {total} cells already done" in again.stdout + again.stderr
+    done_before_kill = total // 2
+    killed = subprocess.run(
+        [sys.executable, "-c", _KILLED_AFTER, str(done_before_kill), *arguments],
+        capture_output=True,
+        text=True,
+    )
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    cells = out / "cells"
+    finished = {p: p.stat().st_mtime_ns for p in cells.glob("*.json")}
+    assert len(finished) == done_before_kill
+    assert not (out / "runs.csv").exists()
+    again = subprocess.run(
+        [sys.executable, "-m", "uavmec.cli", *arguments], capture_output=True, text=True, check=True
+    )
+    assert f"resuming: {done_before_kill} of {total} cells already done" in (
+        again.stdout + again.stderr
+    )
     assert {p: p.stat().st_mtime_ns for p in finished} == finished  # untouched
     assert len(list(cells.glob("*.json"))) == total
     assert len(pd.read_csv(out / "runs.csv")) == total
@@ -166,6 +177,9 @@ def test_workers_give_the_same_table(tmp_path):
 
 
 def test_ray_gives_the_same_table_as_local_workers(tmp_path):
-    pytest.importorskip("ray", reason="Ray is not installed (pip install 'uavmec[ray]')")
+    # Never a skip: the README's test command installs the ray extra, so a missing Ray is a
+    # broken install that this test must report (ModuleNotFoundError: ray).
+    import ray  # noqa: F401
+
     local = _grid(tmp_path / "local", "local", 2)
     assert _grid(tmp_path / "ray", "ray", 2).equals(local)
