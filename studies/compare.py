@@ -2,7 +2,8 @@
 
 On the paper's layout and a set of seeded random layouts, each method runs for each scheme and
 seed; `runs.csv` has one row per run and `summary.csv` the mean, standard deviation and 95%
-confidence interval per method and scheme with the ratio to the best. Presets size the run:
+confidence interval per method and scheme with the ratio to the best; `normalised.csv` and
+`paired.csv` compare the methods layout by layout (`studies.paired`). Presets size the run:
 ``quick`` is a smoke test, ``default`` fits a 2-core machine in minutes, ``paper`` uses the
 paper's budgets.
 """
@@ -24,6 +25,7 @@ from studies.methods import (
     require_methods,
     run_cell,
 )
+from studies.paired import format_paired, paired_tables, write_paired_tables
 from studies.presets import method_settings
 from studies.tables import format_table, summarize_runs, write_csv
 
@@ -84,7 +86,8 @@ def run_compare(
     progress: bool = True,
     echo=print,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Run (or resume) a comparison and write runs.csv and summary.csv under `out_dir`.
+    """Run (or resume) a comparison and write runs.csv, summary.csv, normalised.csv and
+    paired.csv under `out_dir`.
 
     Parameters
     ----------
@@ -136,5 +139,9 @@ def run_compare(
     summary = summarize_runs(runs)
     write_csv(runs, Path(study) / "runs.csv")
     write_csv(summary, Path(study) / "summary.csv")
-    echo(format_table(summary))
+    # The per-layout comparisons (studies.paired): normalised.csv and paired.csv beside them.
+    tables = paired_tables(runs)
+    write_paired_tables(tables, study)
+    echo(format_table(summary, tables.normalised))
+    echo(format_paired(tables))
     return runs, summary

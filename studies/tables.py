@@ -95,15 +95,35 @@ def _gap_text(gap: float) -> str:
     return f" {'-':>7}" if math.isnan(gap) else f" {100.0 * gap:>6.1f}%"
 
 
-def format_table(summary: pd.DataFrame) -> str:
-    """The summary as a readable fixed-width table."""
+def _normalised_text(summary: pd.DataFrame, normalised: pd.DataFrame | None) -> list[str]:
+    """Per summary row: its mean ratio to the best run on each layout and its wins
+    (`studies.paired.normalised_summary`, reference ``best``), or nothing without one."""
+    if normalised is None:
+        return [""] * len(summary)
+    best = normalised[normalised["reference"] == "best"].set_index(["method", "scheme"])
+    texts = []
+    for method, scheme in summary[["method", "scheme"]].itertuples(index=False):
+        row = best.loc[(method, scheme)]
+        wins = f"{row['wins']}/{row['runs']}"
+        texts.append(f" {row['ratio_mean']:>7.3g} {wins:>6}")
+    return texts
+
+
+def format_table(summary: pd.DataFrame, normalised: pd.DataFrame | None = None) -> str:
+    """The summary as a readable fixed-width table; with `normalised`
+    (`studies.paired.normalised_summary`) also "norm.", the mean over runs of the cost over the
+    best feasible cost on the run's layout, and "wins", the runs that are the cheapest of their
+    scheme on their layout."""
     width = max([14, *(len(str(name)) for name in summary["method"])])
+    paired_text = _normalised_text(summary, normalised)
     lines = [
         f"{'method':<{width}} {'scheme':<6} {'runs':>4} {'feasible':>8} {'cost mean':>10} "
         f"{'95% CI':>21} {'x best':>7} {'delay s':>9} {'energy J':>9} {'viol.':>6} "
-        f"{'solve s':>9}" + (f" {'gap':>7}" if "gap_to_bound_mean" in summary else "")
+        f"{'solve s':>9}"
+        + (f" {'gap':>7}" if "gap_to_bound_mean" in summary else "")
+        + (f" {'norm.':>7} {'wins':>6}" if normalised is not None else "")
     ]
-    for row in summary.itertuples(index=False):
+    for row, paired in zip(summary.itertuples(index=False), paired_text, strict=True):
         ci = (
             f"[{row.cost_ci95_low:.4g}, {row.cost_ci95_high:.4g}]"
             if not math.isnan(row.cost_ci95_low)
@@ -115,6 +135,7 @@ def format_table(summary: pd.DataFrame) -> str:
             f"{row.delay_s_mean:>9.4g} {row.energy_J_mean:>9.4g} "
             f"{row.violation_slots_mean:>6.3g} {row.solve_time_s_mean:>9.3g}"
             + (_gap_text(row.gap_to_bound_mean) if "gap_to_bound_mean" in summary else "")
+            + paired
         )
     if "no_plan_runs" in summary:
         for row in summary[summary["no_plan_runs"] > 0].itertuples(index=False):

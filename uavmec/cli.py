@@ -488,6 +488,79 @@ def study_security(study_dir, samples, seed, out_dir) -> None:
     _run_study(run_security, study_dir=study_dir, out_dir=out_dir, samples=samples, seed=seed)
 
 
+STUDY_DIR_OPTION = click.option(
+    "--study",
+    "study_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("results/compare"),
+    show_default=True,
+    help="A finished study whose runs.csv to read (nothing is rerun).",
+)
+
+
+def _tables_out_option(what: str):
+    return click.option(
+        "--out",
+        "out_dir",
+        type=OutputPath(file_okay=False, path_type=Path),
+        default=None,
+        help=f"Where {what} go (default: the study's directory).",
+    )
+
+
+@study.command("tables")
+@STUDY_DIR_OPTION
+@_tables_out_option("summary.csv, normalised.csv and paired.csv")
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Seed of the bootstrap resamples.",
+)
+@click.option(
+    "--reps",
+    type=click.IntRange(min=100),
+    default=10_000,
+    show_default=True,
+    help="Bootstrap resamples per interval.",
+)
+@click.option(
+    "--resample",
+    type=click.Choice(["layouts", "runs"]),
+    default="layouts",
+    show_default=True,
+    help="Draw layouts, then runs within each (rliable's task bootstrap), or runs within each "
+    "layout only (rliable's stratified bootstrap).",
+)
+def study_tables(study_dir, out_dir, seed, reps, resample) -> None:
+    """Per-layout comparisons of a finished study: normalised costs, paired differences, wins
+    and the probability of improvement, with bootstrap intervals."""
+    from studies.paired import BootstrapSettings, run_tables
+
+    check_paths(directories=[("--out", study_dir if out_dir is None else out_dir)])
+    settings = BootstrapSettings(reps=reps, seed=seed, resample=resample)
+    _run_study(run_tables, study_dir=study_dir, out_dir=out_dir, settings=settings)
+
+
+@study.command("profile")
+@STUDY_DIR_OPTION
+@_tables_out_option("profile.csv and profile.png")
+@click.option(
+    "--tau-max",
+    type=click.FloatRange(min=1.0, min_open=True),
+    default=None,
+    help="Largest tau drawn (default: the largest finite ratio to the best).",
+)
+def study_profile(study_dir, out_dir, tau_max) -> None:
+    """Performance profile of a finished study, per scheme: the fraction of each method's runs
+    whose cost is within tau times the best feasible cost on their layout."""
+    from studies.paired import run_profile
+
+    check_paths(directories=[("--out", study_dir if out_dir is None else out_dir)])
+    _run_study(run_profile, study_dir=study_dir, out_dir=out_dir, tau_max=tau_max)
+
+
 # --- the DDPG agent ---------------------------------------------------------------------------
 @main.command("train")
 @SCENARIO_OPTION
