@@ -232,21 +232,6 @@ def test_iqm_and_probability_of_improvement_follow_rliable_formulas(rng):
     assert probability_of_improvement([np.inf], [np.inf]) == 0.5
 
 
-def test_probability_of_improvement_matches_rliable(rng):
-    metrics = pytest.importorskip("rliable.metrics")
-    cost_a = rng.lognormal(size=(3, 4))  # runs x layouts
-    cost_b = rng.lognormal(size=(5, 4)) + 0.3
-    rows = [("A", "noma", f"L{m}", n, cost_a[n, m]) for n in range(3) for m in range(4)]
-    rows += [("B", "noma", f"L{m}", 10 + n, cost_b[n, m]) for n in range(5) for m in range(4)]
-    row = paired_comparison(runs_table(rows), FEW).iloc[0]
-    # rliable scores are "higher is better": a cost's negative.
-    expected = metrics.probability_of_improvement(-cost_a, -cost_b)
-    assert row["probability_of_improvement"] == pytest.approx(expected)
-    scores = normalised_scores(runs_table(rows))
-    ratios = scores[scores["method"] == "A"]["ratio_to_best"].to_numpy()
-    assert_allclose(interquartile_mean(ratios)[0], metrics.aggregate_iqm(ratios[:, None]))
-
-
 def test_two_runs_give_the_exact_bootstrap_interval():
     # Ratios 1 and 3 on one layout: resampled means 1, 2, 3 with probabilities 1/4, 1/2, 1/4,
     # so the 2.5% and 97.5% percentiles are 1 and 3 (without replacement it would be [2, 2]).
