@@ -51,8 +51,9 @@ renamed; it would also bring statsmodels, seaborn and absl. What it computes her
 lines of numpy: the IQM is scipy's ``trim_mean`` with a quarter cut at each end over all runs,
 the probability of improvement rliable's per-task Mann-Whitney statistic (ties count a half)
 averaged over tasks; `tests/test_paired.py` checks both against those formulas (and they were
-checked once against ``rliable.metrics`` 1.2.0 installed beside the project). Means are pooled over runs, which is rliable's mean of task means whenever every
-layout has the same number of runs (as in a compare).
+checked once against ``rliable.metrics`` 1.2.0 installed beside the project). Means are pooled
+over runs, which is rliable's mean of task means whenever every layout has the same number of
+runs (as in a compare).
 """
 
 from __future__ import annotations

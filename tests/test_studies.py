@@ -96,7 +96,7 @@ def test_security_of_secure_and_insecure_plans(scenario):
             for k in range(5):
                 at_eve = scenario.bandwidth_hz * np.log2(1.0 + sinr[k])
                 below[i] += sent_rate[n, k] - at_eve < scenario.min_secrecy_rate_bps
-    assert count == 20 and 0 < below.sum() and below.max() < count  # neither none nor all
+    assert count == 20 and below.sum() > 0 and below.max() < count  # neither none nor all
     assert fraction == pytest.approx(below.sum() / (count * len(positions)), rel=1e-12)
     assert worst == pytest.approx(below.max() / count, rel=1e-12)
 

@@ -1,0 +1,340 @@
+"""The README's numbers about the deterministic methods, recomputed from the library.
+
+Each test reads its numbers out of the README sentence that states them (`stated`), computes
+them on the paper's scenario (or the seeded layouts the sentence names) and compares them at
+the precision the README prints (`as_printed`): an edit of the README or of the code that makes
+the two disagree fails here. A README sentence that is reworded fails too, with the sentence
+it looked for, so that the test is updated with it.
+
+Not recomputed here (they come from learned runs, from studies on disk or from timings, or take
+minutes): the DDPG, TD3, SAC and PPO results, the study tables and figures (except the all-local
+points, which are deterministic and cheap), SCA/BCD on the ten random layouts (8-24 s each),
+SCA/BCD polishing a given plan (15-25 s each), the bound benchmark's order-following plan, and
+every time and speed-up.
+"""
+
+import dataclasses
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from model.evaluate import evaluate
+from model.propulsion import (
+    cheapest_propulsion_power_w,
+    economical_speed_mps,
+    propulsion_power_w,
+)
+from model.scenario import with_random_users
+from solvers.baselines import fly_and_serve_plan, local_plan, shared_hover_plan
+from solvers.bound import lower_bound
+from solvers.sca import SCASettings, optimize
+from solvers.sca.context import Context
+from solvers.sca.start import starting_plan
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+NUMBER = r"(-?\d+(?:\.\d+)?)"
+SCHEMES = ("noma", "tdma")
+RANDOM_LAYOUTS = range(10)  # the README's "10 seeded random layouts": seeds 0-9
+
+
+# --- reading the README -------------------------------------------------------------------------
+def _flat(text: str) -> str:
+    """`text` with every run of whitespace (the README's line breaks) one space."""
+    return " ".join(text.split())
+
+
+def stated_all(template: str) -> list[tuple[str, ...]]:
+    """Every place the README says `template`, as the numbers it states there.
+
+    Parameters
+    ----------
+    template : str
+        The README's words, each number replaced by ``{}``; line breaks and runs of spaces in
+        the README match a single space here.
+
+    Returns
+    -------
+    list of tuple of str
+        One tuple per occurrence: the numbers as printed, in order.
+    """
+    literal = [re.escape(part) for part in _flat(template).split("{}")]
+    found = re.findall(NUMBER.join(literal), _flat(README.read_text(encoding="utf-8")))
+    return [(match,) if isinstance(match, str) else match for match in found]
+
+
+def stated(template: str) -> tuple[str, ...]:
+    """The numbers of `template` (see `stated_all`), which the README must say exactly once."""
+    found = stated_all(template)
+    assert len(found) == 1, f"README.md says this {len(found)} times, not once: {template!r}"
+    return found[0]
+
+
+def as_printed(value: float, printed: str) -> str:
+    """`value` rounded to as many decimals as `printed` has: ``as_printed(27.53, "27.5")``."""
+    decimals = len(printed.partition(".")[2])
+    return f"{value:.{decimals}f}"
+
+
+def assert_printed(values, printed) -> None:
+    """Each value, rounded as the README prints it, is what the README says."""
+    computed = tuple(as_printed(v, p) for v, p in zip(values, printed, strict=True))
+    assert computed == tuple(printed), f"computed {computed}, README.md says {tuple(printed)}"
+
+
+def percent(ratio: float) -> float:
+    """A ratio as the README's percentages: 1.189 -> 18.9."""
+    return 100.0 * (ratio - 1.0)
+
+
+# --- what the tests share -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def heuristics(scenario):
+    """(method, scheme) -> the evaluation of that heuristic's plan on the paper's scenario."""
+    made = {"local": evaluate(scenario, local_plan(scenario))}
+    for name, make in (("fly-and-serve", fly_and_serve_plan), ("shared-hover", shared_hover_plan)):
+        for scheme in SCHEMES:
+            made[name, scheme] = evaluate(scenario, make(scenario, scheme), scheme)
+    return made
+
+
+@pytest.fixture(scope="module")
+def sca(scenario):
+    """scheme -> SCA/BCD at its default settings from its own start (about 8 s a scheme)."""
+    return {scheme: optimize(scenario, scheme, SCASettings()) for scheme in SCHEMES}
+
+
+@pytest.fixture(scope="module")
+def bounds(scenario):
+    """scheme -> the lower bound on the paper's scenario (about 2 s a scheme)."""
+    return {scheme: lower_bound(scenario, scheme) for scheme in SCHEMES}
+
+
+# --- "Scenarios": the default scenario is feasible ----------------------------------------------
+def test_fly_and_serve_and_endurance_on_the_default_scenario(scenario, heuristics):
+    printed = stated(
+        "NOMA in {} slots ({} kJ of the {} kJ budget, cost {}) and TDMA in {} slots ({} kJ, "
+        "cost {}), against {} for all-local computing (`tests/test_readme_claims.py`). Flight "
+        "endurance is {} s in hover and {} s at the most economical speed, {} m/s."
+    )
+    noma, tdma = heuristics["fly-and-serve", "noma"], heuristics["fly-and-serve", "tdma"]
+    assert noma.feasible and tdma.feasible
+    budget_j = scenario.uav_energy_budget_j
+    assert_printed(
+        (
+            noma.num_slots,
+            noma.uav_energy_j / 1e3,
+            budget_j / 1e3,
+            noma.cost,
+            tdma.num_slots,
+            tdma.uav_energy_j / 1e3,
+            tdma.cost,
+            heuristics["local"].cost,
+            budget_j / propulsion_power_w(0.0, scenario),
+            budget_j / cheapest_propulsion_power_w(scenario),
+            economical_speed_mps(scenario),
+        ),
+        printed,
+    )
+
+
+# --- "Baselines" --------------------------------------------------------------------------------
+def test_the_local_baseline(scenario, heuristics):
+    printed = stated(
+        "`local`: {} slots at the defaults, delay L_k C_k / F_max = {} s per user, {} J per "
+        "user, cost {}."
+    )
+    slots, delay_s, energy_j, cost = printed
+    local = heuristics["local"]
+    assert local.feasible and local.uav_energy_j == 0.0
+    assert_printed((local.num_slots, local.cost), (slots, cost))
+    for user_delay_s, user_energy_j in zip(local.user_delay_s, local.user_energy_j, strict=True):
+        assert_printed((user_delay_s, user_energy_j), (delay_s, energy_j))  # every user's
+
+
+def test_shared_hover_costs_on_the_paper_scenario(heuristics):
+    printed = stated("(paper scenario: {} NOMA, {} TDMA)")
+    noma, tdma = heuristics["shared-hover", "noma"], heuristics["shared-hover", "tdma"]
+    assert noma.feasible and tdma.feasible
+    assert_printed((noma.cost, tdma.cost), printed)
+
+
+def test_where_the_heuristics_are_feasible(scenario):
+    (layouts,) = stated("and, for NOMA, on the {} seeded random layouts we tried")
+    assert int(layouts) == len(RANDOM_LAYOUTS)
+    (also,) = stated("is feasible on the paper's and the {} random layouts in both schemes")
+    assert int(also) == len(RANDOM_LAYOUTS)
+    out_of_energy, tried, shared = stated(
+        "With TDMA fly-and-serve runs out of UAV energy on {} of the {} seeded layouts; the "
+        "shared hover point serves all K shares at once and is feasible on all {}, in both "
+        "schemes."
+    )
+    assert int(tried) == int(shared) == len(RANDOM_LAYOUTS)
+    energy_short = 0
+    for seed in RANDOM_LAYOUTS:
+        layout = with_random_users(scenario, seed)
+        assert evaluate(layout, fly_and_serve_plan(layout, "noma"), "noma").feasible, seed
+        for scheme in SCHEMES:
+            assert evaluate(layout, shared_hover_plan(layout, scheme), scheme).feasible, seed
+        tdma = evaluate(layout, fly_and_serve_plan(layout, "tdma"), "tdma")
+        energy_short += tdma.violations["uav_energy"].slots > 0
+    assert energy_short == int(out_of_energy)
+
+
+def test_loitering_against_hovering(scenario):
+    printed = stated(
+        "at a waypoint the UAV flies one slot out and one back at the economical speed ({} m/s, "
+        "{} W) instead of hovering ({} W)"
+    )
+    assert_printed(
+        (
+            economical_speed_mps(scenario),
+            cheapest_propulsion_power_w(scenario),
+            propulsion_power_w(0.0, scenario),
+        ),
+        printed,
+    )
+
+
+# --- "The SCA/BCD optimiser" --------------------------------------------------------------------
+def test_sca_on_the_paper_scenario(heuristics, sca):
+    printed = stated(
+        "| cost U_c (start, all-local {}) | {} ({} shared-hover, {}%) | {} ({} shared-hover, {}%) |"
+    )
+    noma, tdma = sca["noma"], sca["tdma"]
+    assert noma.start_method == tdma.start_method == "shared-hover"
+    assert noma.evaluation.feasible and tdma.evaluation.feasible
+    assert_printed(
+        (
+            heuristics["local"].cost,
+            noma.cost,
+            noma.start_cost,
+            percent(noma.cost / noma.start_cost),
+            tdma.cost,
+            tdma.start_cost,
+            percent(tdma.cost / tdma.start_cost),
+        ),
+        printed,
+    )
+    printed = stated("| rounds, subproblem solves | {}, {} | {}, {} (converged) |")
+    assert tdma.stop_reason.startswith("converged") and not noma.stop_reason.startswith("conv")
+    assert_printed(
+        (noma.iterations, noma.timings.solves, tdma.iterations, tdma.timings.solves), printed
+    )
+
+
+def test_sca_starts_on_the_random_layouts(scenario):
+    """The table's starts, in brackets: the better feasible heuristic, as the optimiser picks it
+    (`starting_plan`). The costs after optimisation take 8-24 s each and are not rerun."""
+    for scheme in SCHEMES:
+        cells = stated(f"| {scheme.upper()} | " + " | ".join(["{} ({})"] * 10) + " |")
+        starts = cells[1::2]
+        for seed, printed in zip(RANDOM_LAYOUTS, starts, strict=True):
+            layout = with_random_users(scenario, seed)
+            start = starting_plan(Context.build(layout, scheme, SCASettings()))
+            assert start.evaluation.feasible
+            assert as_printed(start.evaluation.cost, printed) == printed, (scheme, seed)
+
+
+def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
+    """The starts of the README's polishing examples; the polished costs (20 rounds from each
+    start, 15-25 s apiece) are measurements, not rerun here."""
+    noma_start, _, _, tdma_start, _, _, sca_noma, sca_tdma = stated(
+        "Paper layout, 20 rounds, from fly-and-serve: NOMA {} to {} ({} s), TDMA {} to {} ({} s), "
+        "against {} and {} from the heuristics' own start (shared-hover)."
+    )
+    assert_printed(
+        (
+            heuristics["fly-and-serve", "noma"].cost,
+            heuristics["fly-and-serve", "tdma"].cost,
+            sca["noma"].cost,
+            sca["tdma"].cost,
+        ),
+        (noma_start, tdma_start, sca_noma, sca_tdma),
+    )
+    from test_sca_start_plan import plan_with_local_tail  # the test the README cites
+
+    printed = stated(
+        "NOMA, cut {} slots early ({} slots), {} to {}, every task now done before the UAV "
+        "leaves; TDMA, cut {} early ({} slots), {} to {}, a {}-slot tail kept."
+    )
+    for scheme, (early, slots, start_cost) in zip(
+        SCHEMES, (printed[0:3], printed[4:7]), strict=True
+    ):
+        serving = shared_hover_plan(scenario, scheme).num_slots - int(early)
+        start = plan_with_local_tail(scenario, scheme, serving)
+        judged = evaluate(scenario, start, scheme)
+        assert judged.feasible
+        assert_printed((start.num_slots, judged.cost), (slots, start_cost))
+
+
+# --- "The lower bound" --------------------------------------------------------------------------
+def test_the_lower_bound_table(heuristics, sca, bounds):
+    for scheme in SCHEMES:
+        printed = stated(f"| {scheme.upper()} | {{}} | {{}} | {{}} | {{}} | {{}}% | {{}} | {{}}% |")
+        bound, optimised = bounds[scheme], sca[scheme].cost
+        hover = heuristics["shared-hover", scheme].cost
+        assert bound.value <= optimised and bound.value <= hover
+        assert math.isclose(bound.delay_part + bound.energy_part, bound.value)
+        computed = (
+            bound.value,
+            bound.delay_part,
+            bound.energy_part,
+            optimised,
+            percent(optimised / bound.value),
+            hover,
+            percent(hover / bound.value),
+        )
+        assert_printed(computed, printed)
+    order = stated("In NOMA the bound's completion order (users {}, {}, {}, {}, {})")
+    assert bounds["noma"].order == tuple(int(user) for user in order)
+
+
+# --- "The environment" --------------------------------------------------------------------------
+def test_the_environment_normalisers(scenario):
+    from drl.env import peak_secrecy_rate_bps
+
+    (noma,) = stated("no secrecy rate of the scheme exceeds it ({} Mbit/s NOMA, a fifth of that")
+    assert as_printed(peak_secrecy_rate_bps(scenario, "noma") / 1e6, noma) == noma
+    tdma = peak_secrecy_rate_bps(scenario, "tdma")
+    assert math.isclose(tdma, peak_secrecy_rate_bps(scenario, "noma") / scenario.num_users)
+    (slots,) = stated("above the ~{} slots the budget lasts at the most economical speed")
+    economical_slots = scenario.uav_energy_budget_j / (
+        cheapest_propulsion_power_w(scenario) * scenario.slot_s
+    )
+    assert as_printed(economical_slots, slots) == slots
+
+
+# --- numbers the README repeats as references ---------------------------------------------------
+def test_the_references_beside_the_learners(heuristics, sca):
+    """Where the README holds the learners against the deterministic methods."""
+    references = stated_all("| shared-hover {}, SCA/BCD {} |")
+    assert len(references) == 2  # the NOMA and the TDMA row of the shipped runs
+    for scheme, printed in zip(SCHEMES, references, strict=True):
+        assert_printed((heuristics["shared-hover", scheme].cost, sca[scheme].cost), printed)
+    targets = stated("issue 10 (NOMA mean <= {}, TDMA mean <= {})")
+    assert_printed(
+        (heuristics["shared-hover", "noma"].cost, heuristics["shared-hover", "tdma"].cost),
+        targets,
+    )
+    row = stated("| fly-and-serve, NOMA / TDMA | {} / {} | 0 | | | {} / {} | yes |")
+    noma, tdma = heuristics["fly-and-serve", "noma"], heuristics["fly-and-serve", "tdma"]
+    assert_printed((noma.cost, tdma.cost, noma.num_slots, tdma.num_slots), row)
+    (own_start,) = stated("polished_plan.csv`; SCA/BCD from its heuristic start {})")
+    assert as_printed(sca["noma"].cost, own_start) == own_start
+
+
+# --- the figures' all-local points (the only deterministic ones; the rest are studies) ----------
+def test_the_local_points_of_the_figures(scenario):
+    def local_cost(**changes):
+        changed = dataclasses.replace(scenario, **changes)
+        return evaluate(changed, local_plan(changed)).cost
+
+    weights = stated("reproduces at every w1 for SCA/BCD (w1 = {} / {} / {}:")
+    printed = stated("Local {} / {} / {}) and for the 30-episode DDPG")
+    assert_printed([local_cost(energy_weight=float(w)) for w in weights], printed)  # Fig. 4
+    smallest, largest = stated("(`uavmec study data-size`: L_k from {} to {} Mbit)")
+    printed = stated("Local {} to {}. DDPG's points")
+    sizes = (float(smallest) * 1e6, float(largest) * 1e6)
+    assert_printed([local_cost(task_bits=bits) for bits in sizes], printed)  # Fig. 6
