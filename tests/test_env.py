@@ -227,6 +227,7 @@ def test_reward_is_the_papers_reward_of_what_evaluate_says_happened(scenario):
     assert trace.uav_energy_left_j[-1] <= 0.0 and trace.remaining_bits[-1].sum() > 0.0
 
     offload = 2.5e-7 * flows.offloaded_bits.sum(axis=1)  # delta_t R^sec_k of the credited users
+
     def broken(kind):  # lambda_ac(n), lambda_rc(n): the slot breaks the constraint
         amount = violation_amount(kind, violations, trace.uav_energy_overrun_j)
         return amount.reshape(len(rewards), -1).max(axis=1) > 0.0
