@@ -241,7 +241,8 @@ def least_secure_power_w(
     with a = gamma_{k,S} / p_k and b = gamma^ub_{k,E} / p_k read off the SINRs at the current
     power. Then R^sec_k(p) = B s log2((1 + a p) / (1 + b p)) >= R_min^sec exactly when
     p (a - c b) >= c - 1, c = 2^(R_min^sec / (B s)): the least power is (c - 1) / (a - c b)
-    where a > c b, and no power is secure otherwise (inf).
+    where a > c b, and no power is secure otherwise (inf). With R_min^sec = 0 (c = 1) every power
+    is secure, the rate being clipped at 0: the least is 0.
 
     Parameters
     ----------
@@ -268,4 +269,5 @@ def least_secure_power_w(
     ratio = math.exp(min_secrecy_rate_bps * math.log(2.0) / (bandwidth_hz * time_share))
     margin = per_w_at_uav - ratio * per_w_at_eve
     least = np.divide(ratio - 1.0, margin, out=np.full(margin.shape, np.inf), where=margin > 0.0)
+    least = np.where(ratio > 1.0, least, 0.0)
     return np.where(sending, least, np.nan)

@@ -59,9 +59,9 @@ from model.rates import (
 
 SCHEMES = ("noma", "tdma")
 
-# A constraint broken by less than this fraction of its bound is floating-point noise (a speed of
-# 20.000000000000004 m/s from v delta_t recomputed as a norm), not a decision. Bounds of zero stay
-# strict.
+# A constraint broken by at most this fraction of its bound is floating-point noise (a speed of
+# 20.000000000000004 m/s from v delta_t recomputed as a norm), not a decision: the tolerance is
+# inclusive. Bounds of zero stay strict.
 FEASIBILITY_RTOL = 1e-9
 
 

@@ -176,8 +176,8 @@ def test_worst_case_eve_rate_bounds_every_position_in_the_disk(
     r = radius * np.sqrt(rng.uniform(size=moved))
     angle = rng.uniform(0.0, 2 * np.pi, size=moved)
     users[:moved] = varied.eve_centre + np.stack([r * np.cos(angle), r * np.sin(angle)], -1)
-    # Not for a disk of radius 0: there such a pair ties exactly at E and rounding decides.
-    tangent_pair = tangent_pair and num_users >= 2 and not point_disk
+    # With a disk of radius 0 the pair is equally far from E (to rounding): the tie case.
+    tangent_pair = tangent_pair and num_users >= 2
     if tangent_pair:
         depth = 1.0 - 10.0 ** rng.uniform(-4.0, 0.0)
         users[-2:] = _near_tangent_pair(varied, rng, depth)

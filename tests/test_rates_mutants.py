@@ -197,3 +197,31 @@ def test_float32_users_near_a_tie_give_the_double_precision_mask():
         assert_array_equal(weaker_everywhere_in_disk(users, centre, radius), expected)
     assert weaker_everywhere_in_disk(wide, centre, tie * (1.0 - 1e-9))[0, 1]
     assert not weaker_everywhere_in_disk(wide, centre, tie * (1.0 + 1e-9))[0, 1]
+
+
+def test_an_equidistant_pair_does_not_count_against_each_other_at_a_point_disk(scenario):
+    # E at a known point (radius 0) and two users equally far from it, mirrored about it:
+    # which one E decodes first is rounding's choice, so neither may count as the other's
+    # interference and the bound must hold either way. Both orders, the users swapped.
+    point = dataclasses.replace(scenario, eve_radius_m=0.0, jammer_power_w=0.0)
+    centre = np.asarray(point.eve_centre)
+    offset = np.array([173.2050807568877, 100.0]) / 3.0
+    for users in (
+        np.stack([centre - offset, centre + offset]),
+        np.stack([centre + offset, centre - offset]),
+    ):
+        mask = weaker_everywhere_in_disk(users, centre, 0.0)
+        assert not mask.any()
+        power = np.array([0.1, 0.08])
+        bound = eve_worst_case_sinr(eve_channels(point, users), power, 0.0, point.noise_at_eve_w)
+        actual = eve_actual_sinr(point, centre, power, users)
+        assert (rate_bps(actual, 1e6) <= rate_bps(bound, 1e6) * (1 + 1e-12)).all()
+
+
+def test_with_no_secrecy_floor_every_power_is_secure():
+    # R_min^sec = 0: R^sec = [.]^+ >= 0 always, so the least power is 0 even where E hears the
+    # user better than S does (where a positive floor has no secure power: inf).
+    at_uav, at_eve, power = np.array([0.01, 0.05]), np.array([0.02, 0.01]), np.array([0.01, 0.01])
+    assert_array_equal(least_secure_power_w(at_uav, at_eve, power, 0.0, 1e6), [0.0, 0.0])
+    assert least_secure_power_w(at_uav, at_eve, power, 1.0, 1e6)[0] == np.inf
+    assert 0.0 < least_secure_power_w(at_uav, at_eve, power, 1.0, 1e6)[1] < np.inf

@@ -16,6 +16,8 @@ from model.scenario import random_users
 from model.transition import (
     FEASIBILITY_RTOL,
     SlotState,
+    _outside,
+    excess_over,
     gains_to_uav,
     initial_state,
     layout,
@@ -156,3 +158,17 @@ def test_float32_inputs_are_computed_in_double_precision(scenario, rng, scheme):
             assert_array_equal(value, getattr(double, name), err_msg=name)
     assert double.violations.altitude > 0.0 and (double.violations.power > 0.0).any()
     assert_array_equal(gains_to_uav(s, lay, position), gains_to_uav(s, lay, position.astype(float)))
+
+
+def test_the_feasibility_tolerance_is_inclusive():
+    # A bound broken by exactly FEASIBILITY_RTOL times itself is noise (the comment's "at most");
+    # the next float above is a violation. A 1 GHz bound and its 1 Hz tolerance add exactly.
+    limit = 1e9
+    tolerance = FEASIBILITY_RTOL * limit
+    at_tolerance = limit + tolerance
+    assert at_tolerance - limit == tolerance  # the case is exact, not rounded
+    beyond = np.nextafter(at_tolerance, np.inf)
+    assert excess_over(at_tolerance, limit) == 0.0 and excess_over(beyond, limit) > 0.0
+    assert _outside(at_tolerance, 0.0, limit) == 0.0 and _outside(beyond, 0.0, limit) > 0.0
+    assert _outside(-tolerance, 0.0, limit) == 0.0  # below the range, by the same 1 Hz
+    assert _outside(np.nextafter(-tolerance, -np.inf), 0.0, limit) > 0.0

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Mutation testing of the model with mutmut (docs/mutation.md).
 #
-#   tools/mutation.sh                  the four model files with a score target (about 12 min)
+#   tools/mutation.sh                  the four model files with a score target (about 7 min)
 #   tools/mutation.sh model.rates      one module (its mutants only; 1-5 min)
-#   tools/mutation.sh all              model/ and solvers/sca/surrogates.py (over an hour)
+#   tools/mutation.sh all              model/ and solvers/sca/surrogates.py (about 25 min)
 #
 # One worker (--max-children 1): the machine has two cores and is shared. mutmut keeps its
 # results in mutants/ and re-tests only what changed since the last run; delete mutants/ for a
