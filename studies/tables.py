@@ -47,7 +47,8 @@ def _no_plan_count(members: pd.DataFrame) -> int:
     """Runs whose method handed over no plan (a reason in ``no_plan``)."""
     if "no_plan" not in members:
         return 0
-    return int(members["no_plan"].fillna("").astype(str).str.len().gt(0).sum())
+    # An all-empty column reads back from CSV as float NaN: cast before filling.
+    return int(members["no_plan"].astype(object).fillna("").astype(str).str.len().gt(0).sum())
 
 
 def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFrame:

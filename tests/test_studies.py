@@ -1,6 +1,7 @@
 import dataclasses
 import json
 import re
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -123,6 +124,24 @@ def test_a_method_without_a_plan_is_a_row_not_a_crash(scenario):
     assert summary["no_plan_runs"] == 1 and summary["feasible_runs"] == 1
     assert summary["cost_mean"] == 3.0 and summary["violation_slots_mean"] == 0.0
     assert "1 of 2 run(s) found no plan" in format_table(summarize_runs(runs))
+
+
+def test_a_runs_csv_where_every_method_found_a_plan_is_summarised_without_warnings(tmp_path):
+    # Its no_plan column is empty in every row, which pandas reads back as float NaN.
+    path = tmp_path / "runs.csv"
+    pd.DataFrame({"method": ["a"], "scheme": ["noma"], "no_plan": [""]}).to_csv(path, index=False)
+    runs = pd.read_csv(path).assign(
+        layout="paper",
+        seed=0,
+        cost=2.0,
+        feasible=True,
+        **{m: 0.0 for m in ["energy_J", "delay_s", "unfinished_bits", "uav_energy_J", *TIMING]},
+        **{f"violations_{kind}": 0 for kind in VIOLATION_KINDS},
+    )
+    assert runs["no_plan"].isna().all()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert summarize_runs(runs).iloc[0]["no_plan_runs"] == 0
 
 
 def test_a_method_whose_dependency_is_missing_is_refused_up_front(tmp_path, monkeypatch):
