@@ -111,7 +111,7 @@ def test_a_fifo_is_written_directly(tmp_path):
     reader = threading.Thread(target=lambda: received.append(fifo.read_text()))
     reader.start()
     atomic_write_text(fifo, "through the pipe")
-    reader.join(timeout=10)
+    reader.join()  # the write returned, so the reader has its EOF: no clock needed
     assert received == ["through the pipe"] and stat.S_ISFIFO(os.stat(fifo).st_mode)
 
 

@@ -158,7 +158,7 @@ def test_a_second_process_on_the_same_study_refuses_naming_the_holder(tmp_path):
         assert json.loads((study / "config.json").read_text()) == {}
     finally:
         gate.write_text("")
-        _, err = process.communicate(timeout=60)
+        _, err = process.communicate()
     assert process.returncode == 0, err
     assert not (study / "study.lock").exists()  # released on exit
     calls = []
