@@ -1,9 +1,14 @@
+import os
+import stat
+
 import numpy as np
 import pytest
+from click.testing import CliRunner
 from hypothesis import HealthCheck, settings
 
 from model.scenario import Scenario
 from model.transition import layout
+from uavmec.cli import main
 
 # Property tests draw the same cases on every run and every machine ("ci", the default), so a
 # failure in CI is a failure here; no test has a wall-clock deadline (a loaded 2-core machine is
@@ -41,3 +46,31 @@ def paper_layout(scenario):
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture
+def run():
+    """The command line in this process: ``run("evaluate", plan)`` -> click's Result."""
+    runner = CliRunner()
+
+    def invoke(*args):
+        return runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+    return invoke
+
+
+@pytest.fixture
+def make_device():
+    """``make_device(folder, name, minor)``: a character device of our own (1,3 null; 1,7 full),
+    so that a writer that wrongly renames over a device never touches the machine's /dev (as
+    root it would replace /dev/null). Skips where device nodes cannot be made."""
+
+    def make(folder, name, minor):
+        path = folder / name
+        try:
+            os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, minor))
+        except (PermissionError, AttributeError):
+            pytest.skip("cannot create a device node here")
+        return path
+
+    return make

@@ -74,18 +74,7 @@ def test_a_dangling_symlink_creates_its_target(tmp_path):
     assert link.is_symlink() and (tmp_path / "later.csv").read_text() == "new"
 
 
-def make_device(folder, name, minor):
-    """A character device in `folder` (null: 3, full: 7), so that a writer that wrongly renames
-    over a device never touches the machine's own /dev/null (as root it would replace it)."""
-    path = folder / name
-    try:
-        os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, minor))
-    except (PermissionError, AttributeError):
-        pytest.skip("cannot create a device node here")
-    return path
-
-
-def test_a_device_is_written_directly_not_replaced(tmp_path):
+def test_a_device_is_written_directly_not_replaced(tmp_path, make_device):
     null = make_device(tmp_path, "null", 3)
     before = os.stat(null)
     atomic_write_text(null, "discarded\n")
@@ -94,7 +83,7 @@ def test_a_device_is_written_directly_not_replaced(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["null"]
 
 
-def test_a_full_device_raises_an_os_error_naming_it(tmp_path):
+def test_a_full_device_raises_an_os_error_naming_it(tmp_path, make_device):
     full = make_device(tmp_path, "full", 7)
     with pytest.raises(OSError, match="full"):
         atomic_write_text(full, "x" * 100_000)
@@ -143,7 +132,7 @@ def test_an_output_that_is_an_input_is_refused(tmp_path, monkeypatch):
     )
 
 
-def test_two_outputs_may_not_be_one_file(tmp_path):
+def test_two_outputs_may_not_be_one_file(tmp_path, make_device):
     null = make_device(tmp_path, "null", 3)
     with pytest.raises(atomic.OutputError, match="-o") as caught:
         atomic.check_outputs([("-o", tmp_path / "p.csv"), ("--history", tmp_path / "p.csv")])

@@ -2,20 +2,8 @@ import json
 
 import pandas as pd
 import pytest
-from click.testing import CliRunner
 
 from model.scenario_file import load_scenario
-from uavmec.cli import main
-
-
-@pytest.fixture
-def run():
-    runner = CliRunner()
-
-    def invoke(*args):
-        return runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-    return invoke
 
 
 def test_scenario_new_and_show(run, tmp_path, scenario):

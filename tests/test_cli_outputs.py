@@ -174,17 +174,7 @@ def test_train_and_study_refuse_an_unwritable_directory(run, afile, locked):
 
 
 # --- a write that fails ----------------------------------------------------------------------
-def make_device(folder, name, minor):
-    """A device node of our own (1,3 null; 1,7 full): the machine's /dev is never touched."""
-    path = folder / name
-    try:
-        os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, minor))
-    except (PermissionError, AttributeError):
-        pytest.skip("cannot create a device node here")
-    return path
-
-
-def test_a_failed_write_is_a_message_naming_the_path(run, plan, tmp_path):
+def test_a_failed_write_is_a_message_naming_the_path(run, plan, tmp_path, make_device):
     full = make_device(tmp_path, "full", 7)
     result = run("baseline", "local", "-o", full)
     refused(result, str(full), "No space left")
@@ -192,7 +182,7 @@ def test_a_failed_write_is_a_message_naming_the_path(run, plan, tmp_path):
     assert stat.S_ISCHR(os.stat(full).st_mode)
 
 
-def test_a_device_output_is_written_not_replaced(run, tmp_path):
+def test_a_device_output_is_written_not_replaced(run, tmp_path, make_device):
     null = make_device(tmp_path, "null", 3)
     assert run("baseline", "local", "-o", null).exit_code == 0
     assert stat.S_ISCHR(os.stat(null).st_mode)

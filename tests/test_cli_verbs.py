@@ -17,7 +17,6 @@ import click
 import numpy as np
 import pandas as pd
 import pytest
-from click.testing import CliRunner
 
 from model.evaluate import evaluate
 from model.plan import Plan
@@ -84,16 +83,6 @@ def test_every_verb_runs_end_to_end_somewhere():
         source = (TESTS / file).read_text()
         assert f"def {function}(" in source, (verb, file, function)
         assert f'"{verb.split()[-1]}"' in source, (verb, file)  # the verb's word is invoked
-
-
-@pytest.fixture
-def run():
-    runner = CliRunner()
-
-    def invoke(*args):
-        return runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-    return invoke
 
 
 def judged(scenario, method: str, scheme: str):

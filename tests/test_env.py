@@ -200,19 +200,25 @@ def test_altitude_and_area_are_kept_by_projection_and_counted(scenario):
 
 
 # --- the reward -----------------------------------------------------------------------------
+def breakable_scenario(scenario):
+    """A start 21 m from the disk, a 6 GHz server and a 2 kJ budget: an unshielded episode can
+    break d_min, the server's CPU and the energy budget (each in some slots only)."""
+    edge_x = scenario.eve_centre[0] - scenario.eve_radius_m - 21.0
+    return dataclasses.replace(
+        scenario,
+        uav_start_m=(edge_x, scenario.eve_centre[1], 100.0),
+        max_uav_cpu_hz=6e9,
+        uav_energy_budget_j=2000.0,
+    )
+
+
 def test_reward_is_the_papers_reward_of_what_evaluate_says_happened(scenario):
     """r(n) = r_off(n) + r_p(n) - U_c(n), rebuilt from `evaluate` of the exported plan (not from
     the environment's own info) with Table IV's kappa_f = 2.5e-7, kappa_ac = 1, kappa_rc = 10,
     zeta = 1e-7. The start 21 m from the disk, a 6 GHz server and a 2 kJ budget make every term
     nonzero in some slot: a collision, the server's CPU exceeded, and the energy spent with data
     left (kappa_er at the last slot)."""
-    edge_x = scenario.eve_centre[0] - scenario.eve_radius_m - 21.0
-    breakable = dataclasses.replace(
-        scenario,
-        uav_start_m=(edge_x, scenario.eve_centre[1], 100.0),
-        max_uav_cpu_hz=6e9,
-        uav_energy_budget_j=2000.0,
-    )
+    breakable = breakable_scenario(scenario)
     env = UavMecEnv(breakable, scheme="tdma", shield="none")
     env.reset(seed=5)
     rng = np.random.default_rng(5)
@@ -251,13 +257,7 @@ def test_info_flags_every_kind_of_violation_as_evaluate_counts_it(scenario):
     """Unshielded, from a start 21 m from the disk, with a server of 6 GHz and 2 kJ: the first
     step breaks d_min, random actions break secrecy and the server's CPU in some slots but not
     all, and the last slot overruns the energy budget."""
-    edge_x = scenario.eve_centre[0] - scenario.eve_radius_m - 21.0
-    breakable = dataclasses.replace(
-        scenario,
-        uav_start_m=(edge_x, scenario.eve_centre[1], 100.0),
-        max_uav_cpu_hz=6e9,
-        uav_energy_budget_j=2000.0,
-    )
+    breakable = breakable_scenario(scenario)
     env = UavMecEnv(breakable, scheme="tdma", shield="none")
     env.reset(seed=5)
     rng = np.random.default_rng(5)

@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from click.testing import CliRunner
 from numpy.testing import assert_allclose
 from scipy import stats
 
@@ -24,7 +23,6 @@ from studies.paired import (
     write_paired_tables,
 )
 from studies.tables import SUMMARY_METRICS, format_table, summarize_runs
-from uavmec.cli import main
 
 FEW = BootstrapSettings(reps=2000)
 
@@ -299,14 +297,6 @@ def test_a_runs_table_without_a_needed_column_is_refused():
 
 
 # --- the CLI ------------------------------------------------------------------------------------
-@pytest.fixture
-def run():
-    runner = CliRunner()
-
-    def invoke(*args):
-        return runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-    return invoke
 
 
 @pytest.fixture
