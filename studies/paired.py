@@ -215,8 +215,6 @@ def read_runs(study_dir) -> pd.DataFrame:
         runs = pd.read_csv(path)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
         raise ValueError(f"{path}: cannot be read as a table ({error})") from None
-    if "no_plan" in runs:  # all empty reads as float NaN; the summary wants text
-        runs["no_plan"] = runs["no_plan"].astype(object).where(runs["no_plan"].notna(), "")
     return check_runs(runs, str(path))
 
 
@@ -224,7 +222,7 @@ def effective_cost(runs: pd.DataFrame) -> np.ndarray:
     """Each run's cost as the comparisons see it: its cost if feasible, +inf otherwise (an
     infeasible run, or one without a plan, achieved nothing)."""
     cost = runs["cost"].to_numpy(dtype=float)
-    feasible = runs["feasible"].fillna(False).astype(bool).to_numpy() & np.isfinite(cost)
+    feasible = runs["feasible"].to_numpy(dtype=bool) & np.isfinite(cost)  # checked: booleans
     return np.where(feasible, cost, np.inf)
 
 
@@ -433,7 +431,7 @@ def normalised_summary(scores: pd.DataFrame, settings: BootstrapSettings | None 
 # --- pairs ---------------------------------------------------------------------------------------
 def _pair_runs(first: pd.DataFrame, second: pd.DataFrame) -> pd.DataFrame:
     """The pairs of two methods' runs (module docstring, Pairing): ``layout``, ``seed_a``,
-    ``seed_b``, ``cost_a``, ``cost_b`` (effective costs, +inf if infeasible)."""
+    ``seed_b``, ``cost_a``, ``cost_b`` (their ``effective`` column: +inf if infeasible)."""
     sides = []
     for side, runs in (("a", first), ("b", second)):
         sides.append(
@@ -441,7 +439,7 @@ def _pair_runs(first: pd.DataFrame, second: pd.DataFrame) -> pd.DataFrame:
                 {
                     "layout": runs["layout"].to_numpy(),
                     f"seed_{side}": runs["seed"].to_numpy(),
-                    f"cost_{side}": effective_cost(runs),
+                    f"cost_{side}": runs["effective"].to_numpy(),
                     f"alone_{side}": runs.groupby("layout")["seed"]
                     .transform("size")
                     .eq(1)
