@@ -451,15 +451,31 @@ def study_scale(scenario_file, preset, out_dir, workers, backend, address, metho
     )
 
 
+def _finished_study_option(what: str):
+    """--study: a finished study's directory, read and never rerun."""
+    return click.option(
+        "--study",
+        "study_dir",
+        type=click.Path(file_okay=False, path_type=Path),
+        default=Path("results/compare"),
+        show_default=True,
+        help=f"A finished study whose {what}.",
+    )
+
+
+def _study_out_option(what: str):
+    """--out: where a finished study's derived files go (the study's directory by default)."""
+    return click.option(
+        "--out",
+        "out_dir",
+        type=OutputPath(file_okay=False, path_type=Path),
+        default=None,
+        help=f"Where {what} (default: the study's directory).",
+    )
+
+
 @study.command("security")
-@click.option(
-    "--study",
-    "study_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("results/compare"),
-    show_default=True,
-    help="A finished study whose plans to check.",
-)
+@_finished_study_option("plans to check")
 @click.option(
     "--samples",
     type=click.IntRange(min=1),
@@ -474,13 +490,7 @@ def study_scale(scenario_file, preset, out_dir, workers, backend, address, metho
     show_default=True,
     help="Seed of the samples.",
 )
-@click.option(
-    "--out",
-    "out_dir",
-    type=OutputPath(file_okay=False, path_type=Path),
-    default=None,
-    help="Where security.csv goes (default: the study's directory).",
-)
+@_study_out_option("security.csv goes")
 def study_security(study_dir, samples, seed, out_dir) -> None:
     """Fraction of transmissions below R_min at actual eavesdropper positions, per plan."""
     from studies.security import run_security
@@ -488,29 +498,9 @@ def study_security(study_dir, samples, seed, out_dir) -> None:
     _run_study(run_security, study_dir=study_dir, out_dir=out_dir, samples=samples, seed=seed)
 
 
-STUDY_DIR_OPTION = click.option(
-    "--study",
-    "study_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=Path("results/compare"),
-    show_default=True,
-    help="A finished study whose runs.csv to read (nothing is rerun).",
-)
-
-
-def _tables_out_option(what: str):
-    return click.option(
-        "--out",
-        "out_dir",
-        type=OutputPath(file_okay=False, path_type=Path),
-        default=None,
-        help=f"Where {what} go (default: the study's directory).",
-    )
-
-
 @study.command("tables")
-@STUDY_DIR_OPTION
-@_tables_out_option("summary.csv, normalised.csv and paired.csv")
+@_finished_study_option("runs.csv to read (nothing is rerun)")
+@_study_out_option("summary.csv, normalised.csv and paired.csv go")
 @click.option(
     "--seed",
     type=click.IntRange(min=0),
@@ -544,8 +534,8 @@ def study_tables(study_dir, out_dir, seed, reps, resample) -> None:
 
 
 @study.command("profile")
-@STUDY_DIR_OPTION
-@_tables_out_option("profile.csv and profile.png")
+@_finished_study_option("runs.csv to read (nothing is rerun)")
+@_study_out_option("profile.csv and profile.png go")
 @click.option(
     "--tau-max",
     type=click.FloatRange(min=1.0, min_open=True),
