@@ -1,6 +1,7 @@
 """The certified lower bound on the paper scenario, and every method's gap to it.
 
     python benchmarks/bench_bound.py [--scheme noma|tdma|both] [--no-sca]
+    python benchmarks/bench_bound.py --scaling [--users 5,8,10,20,50,100] [--exact-up-to 10]
 
 For each scheme: the bound `solvers.bound.lower_bound(Scenario(), scheme)`, its delay and
 energy parts, the completion order that attains it, the chain bound alone and the time the
@@ -14,11 +15,21 @@ speed to the user being served and, a few slots before it finishes, on to the ne
 (`sequential_plan`, a probe of this benchmark, not a method of the project); it is printed
 with its gap, and again after SCA/BCD polishes it (`optimize(..., start=plan)`), to show how
 much of SCA/BCD's gap is its start rather than the bound.
+
+`--scaling`: the time and peak memory of the bound against K (random layout 0), the exact
+method (every set of users, `method="exact"`, K <= `EXACT_MAX_USERS`) beside the relaxed one
+(set sizes, `method="relaxed"`), each in a fresh process so that its peak resident memory is
+its own (target at K = 100: <= 60 s and <= 2 GB). `--exact-up-to N` lifts the exact method's
+limit in those processes, to measure what it avoids (K = 12: 34 s, K = 14: 326 s here).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import resource
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -33,6 +44,9 @@ from solvers.safety import safe_next_position
 
 TARGET_SECONDS = 5.0
 TARGET_GAP = 0.15
+SCALING_USERS = (5, 8, 10, 20, 50, 100)
+TARGET_LARGE_K_SECONDS = 60.0
+TARGET_LARGE_K_MB = 2048.0
 
 
 LEAD_SLOTS = (0, 2, 4, 6, 8)
@@ -141,13 +155,111 @@ def report(scenario, scheme: str, with_sca: bool) -> None:
             print(f"  {label} gap {gap:.1%} (target <= {TARGET_GAP:.0%}: {verdict})")
 
 
+def measure_one(num_users: int, scheme: str, method: str, exact_up_to: int) -> dict:
+    """The bound of random layout 0 with K users, its time and this process's memory; meant to
+    run alone in a fresh process (`--one`)."""
+    import solvers.bound
+    from model.scenario import with_random_users
+
+    solvers.bound.EXACT_MAX_USERS = max(solvers.bound.EXACT_MAX_USERS, exact_up_to)
+    scenario = with_random_users(Scenario(), 0, num_users=num_users)
+    before_mb = _resident_mb()
+    started = time.perf_counter()
+    bound = lower_bound(scenario, scheme, method=method)
+    seconds = time.perf_counter() - started
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return {
+        "value": bound.value,
+        "method": bound.method,
+        "seconds": seconds,
+        "peak_mb": peak_mb,
+        "added_mb": max(peak_mb - before_mb, 0.0),
+        "cell_m": bound.details["cell_m"],
+    }
+
+
+def _resident_mb() -> float:
+    """This process's resident memory now (Linux /proc), MB."""
+    with open("/proc/self/statm") as statm:
+        pages = int(statm.read().split()[1])
+    return pages * resource.getpagesize() / 2**20
+
+
+def scaling(scheme: str, users, exact_up_to: int) -> None:
+    from solvers.bound import EXACT_MAX_USERS
+
+    limit = max(EXACT_MAX_USERS, exact_up_to)
+    print(f"bound against K, random layout 0, {scheme.upper()} (each run in a fresh process)")
+    print(
+        f"  {'K':>4} | {'exact':>9} {'s':>7} {'peak MB':>8} {'cell m':>6} | "
+        f"{'relaxed':>9} {'s':>7} {'peak MB':>8} | relaxed/exact"
+    )
+    for k in users:
+        rows = {}
+        for method in ("exact", "relaxed"):
+            if method == "exact" and k > limit:
+                continue
+            command = [sys.executable, __file__, "--one", str(k), scheme, method, str(exact_up_to)]
+            done = subprocess.run(command, capture_output=True, text=True, check=True)
+            rows[method] = json.loads(done.stdout.splitlines()[-1])
+        relaxed = rows["relaxed"]
+        if "exact" in rows:
+            exact = rows["exact"]
+            left = (
+                f"{exact['value']:9.4f} {exact['seconds']:7.2f} {exact['peak_mb']:8.0f} "
+                f"{exact['cell_m']:6.1f}"
+            )
+            ratio = f"{relaxed['value'] / exact['value']:.3f}"
+        else:
+            left, ratio = f"{'(K > ' + str(limit) + ': refused)':>32}", "-"
+        print(
+            f"  {k:>4} | {left} | {relaxed['value']:9.4f} {relaxed['seconds']:7.2f} "
+            f"{relaxed['peak_mb']:8.0f} | {ratio}"
+        )
+        if k == 100:
+            met = (
+                relaxed["seconds"] <= TARGET_LARGE_K_SECONDS
+                and relaxed["peak_mb"] <= TARGET_LARGE_K_MB
+            )
+            print(
+                f"  K = 100: {relaxed['seconds']:.1f} s, {relaxed['peak_mb']:.0f} MB peak "
+                f"({relaxed['added_mb']:.0f} MB over the imports); target <= "
+                f"{TARGET_LARGE_K_SECONDS:.0f} s and <= {TARGET_LARGE_K_MB:.0f} MB: "
+                f"{'met' if met else 'NOT met'}"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scheme", choices=["noma", "tdma", "both"], default="both")
     parser.add_argument("--no-sca", action="store_true", help="skip SCA/BCD (about 10 s each)")
+    parser.add_argument(
+        "--scaling", action="store_true", help="time and memory against K, exact vs relaxed"
+    )
+    parser.add_argument(
+        "--users",
+        default=",".join(map(str, SCALING_USERS)),
+        help="K values of --scaling, comma-separated",
+    )
+    parser.add_argument(
+        "--exact-up-to",
+        type=int,
+        default=0,
+        help="run the exact method up to this K in --scaling (beyond its limit: slow)",
+    )
+    parser.add_argument("--one", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    scenario = Scenario()
+    if args.one:
+        k, scheme, method, exact_up_to = args.one
+        print(json.dumps(measure_one(int(k), scheme, method, int(exact_up_to))))
+        return
     schemes = ["noma", "tdma"] if args.scheme == "both" else [args.scheme]
+    if args.scaling:
+        users = [int(k) for k in args.users.split(",")]
+        for scheme in schemes:
+            scaling(scheme, users, args.exact_up_to)
+        return
+    scenario = Scenario()
     for scheme in schemes:
         report(scenario, scheme, with_sca=not args.no_sca)
 

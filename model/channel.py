@@ -37,9 +37,15 @@ def los_probability(elevation_deg, env_a, env_b):
     env_a, env_b : float
         Environment constants eta_a [1] and eta_b [1/deg].
     """
-    # a exp(-b (theta - a)) written as one exponential: exp(-b theta + (a b + ln a)).
+    # a exp(-b (theta - a)) written as one exponential: exp(-b theta + (a b + ln a)), its
+    # exponent capped where exp would overflow (large eta_a eta_b): P_LoS is below 1e-304
+    # there either way, and the cap keeps it non-decreasing in theta.
     shift = env_a * env_b + math.log(env_a)
-    return 1.0 / (1.0 + np.exp(elevation_deg * -env_b + shift))
+    return 1.0 / (1.0 + np.exp(np.minimum(elevation_deg * -env_b + shift, _LARGEST_EXPONENT)))
+
+
+# Below log(float max) = 709.78, so exp never overflows.
+_LARGEST_EXPONENT = 700.0
 
 
 def free_space_path_loss_db(distance_m, carrier_hz):
@@ -89,9 +95,23 @@ def channel_gain(path_loss_db):
 def ground_to_air_gain(horizontal_m, altitude_m, scenario):
     """Channel gain of a ground-to-air link with the scenario's channel constants.
 
-    The composition (LoSNP) -> (Avepthloss) -> (ChannelGain); at a fixed altitude it falls
-    monotonically with the horizontal distance, which is what lets the eavesdropper bounds of
-    Section II-A use distance bounds as gain bounds.
+    The composition (LoSNP) -> (Avepthloss) -> (ChannelGain). At a fixed altitude z >= 0 it
+    falls strictly with the horizontal distance r, which is what lets the eavesdropper bounds of
+    Section II-A use distance bounds as gain bounds: with d = sqrt(r^2 + z^2) and the elevation
+    theta = (180/pi) arctan(z / r), falling in r,
+
+        dL/dr = (20 / ln 10) r / d^2 + (eta_LoS - eta_NLoS) (dP_LoS/dtheta) (dtheta/dr),
+
+    where the first term is positive for r > 0, dP_LoS/dtheta = eta_b P_LoS (1 - P_LoS) > 0
+    (eta_a, eta_b > 0) and dtheta/dr <= 0 (zero at z = 0), so the second term is >= 0 exactly
+    when eta_LoS <= eta_NLoS, which the scenario demands (`Scenario._check_channel`). No other
+    constant enters the slope (f_c only shifts L).
+
+    At distance zero (a ground node straight below an aerial node at altitude 0, which only the
+    eavesdropper may be) the free-space loss is -inf and the gain +inf: the model's far-field
+    law has no finite value there, and the unbounded gain makes every transmission it reaches
+    insecure (`model.rates.eve_worst_case_sinr`). Callers that can meet it silence numpy's
+    divide-by-zero warning.
 
     Parameters
     ----------

@@ -54,6 +54,7 @@ class Constraint:
 CONSTRAINTS: tuple[Constraint, ...] = (
     Constraint("speed", "m/s", "slot", "eq:1a", lambda s: s.max_speed_mps),
     Constraint("altitude", "m", "slot", "eq:1d", lambda s: s.max_altitude_m - s.min_altitude_m),
+    # d_min from every point of E's disk along the slot's whole flight (MODEL.md rule 6)
     Constraint("collision", "m", "slot", "eq:1b", lambda s: s.min_eve_distance_m),
     Constraint("secrecy", "bit/s", "user", "ratesec", lambda s: s.min_secrecy_rate_bps),
     Constraint("uav_cpu", "Hz", "slot", "Lkoff", lambda s: s.max_uav_cpu_hz),
@@ -87,8 +88,11 @@ def violation_kinds() -> dict[str, str]:
 
 # The per-slot terms `slot_flows` computes: one field per constraint whose amount is the slot's
 # own, in registry order. Each field holds how far the slot breaks it, zero where it holds:
-# (...,) for a per-slot constraint, (..., K) for a per-user one. Checked positions are the slot's
-# end q_S(n+1), and the trajectory terms are zero once the UAV has left.
+# (...,) for a per-slot constraint, (..., K) for a per-user one. The altitude is checked at the
+# slot's end q_S(n+1) (q_S(0) is in the range and the range is convex, so the flight between two
+# checked ends stays in it); collision avoidance along the whole straight flight q_S(n) ->
+# q_S(n+1), whose inner points can come closer to the disk than either end (the disk's keep-out
+# region is convex, its complement is not). The trajectory terms are zero once the UAV has left.
 SlotViolations = NamedTuple(
     "SlotViolations",
     [(c.name, np.ndarray) for c in CONSTRAINTS if c.source == "slot"],

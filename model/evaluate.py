@@ -150,7 +150,12 @@ def _check_finite(plan: Plan, flows: SlotFlows, remaining, energy_left) -> None:
     for name, value in quantities.items():
         if value.dtype == bool:
             continue
-        bad = ~np.isfinite(value.reshape(value.shape[0], -1)).all(axis=1)
+        finite = np.isfinite(value)
+        if name == "rate_at_eve_bps":
+            # +inf is the worst case of a user the eavesdropper can sit on (z_E = 0, inside its
+            # disk): a true bound, whose secrecy rate is 0 (`model.rates.eve_channels`).
+            finite |= np.isposinf(value)
+        bad = ~finite.reshape(value.shape[0], -1).all(axis=1)
         if bad.any() and (first is None or int(np.argmax(bad)) < first[0]):
             first = (int(np.argmax(bad)), name)
     if first is None:

@@ -17,9 +17,11 @@ def induced_power_w(speed_mps, scenario):
     """Induced term of P_v(v): P_i (sqrt(1 + v^4 / (4 v_0^4)) - v^2 / (2 v_0^2))^(1/2). [W]"""
     v2 = speed_mps * speed_mps
     v0_2 = scenario.hover_induced_speed_mps**2
-    return scenario.induced_power_w * np.sqrt(
-        np.sqrt(1.0 + (1.0 / (4.0 * v0_2 * v0_2)) * (v2 * v2)) - (1.0 / (2.0 * v0_2)) * v2
-    )
+    x = (1.0 / (2.0 * v0_2)) * v2
+    # sqrt(1 + x^2) - x written as 1 / (sqrt(1 + x^2) + x): the difference cancels to a
+    # negative rounding error (NaN under the root) once v >> v_0, the quotient never does, and
+    # hypot does not overflow where x^2 would.
+    return scenario.induced_power_w * np.sqrt(1.0 / (np.hypot(1.0, x) + x))
 
 
 def parasite_power_w(speed_mps, scenario):

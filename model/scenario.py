@@ -182,7 +182,7 @@ class Scenario:
     los_excess_loss_db: float = _param(
         1.6,
         unit="dB",
-        doc="Excess path loss eta_LoS of a LoS link.",
+        doc="Excess path loss eta_LoS of a LoS link; at most eta_NLoS.",
         source="Table III",
         section="channel",
         low=0.0,
@@ -517,6 +517,7 @@ class Scenario:
     # --- validation across fields -------------------------------------------------------------
     def _check_relations(self) -> None:
         self._check_sizes()
+        self._check_channel()
         if self.min_altitude_m > self.max_altitude_m:
             raise ScenarioError(
                 f"scenario field 'min_altitude_m' = {self.min_altitude_m!r} exceeds "
@@ -556,6 +557,46 @@ class Scenario:
                 f"scenario field 'uav_start_m' = {list(self.uav_start_m)!r} is {gap:.3g} m from "
                 f"the eavesdropper's disk, closer than 'min_eve_distance_m' = "
                 f"{self.min_eve_distance_m!r} m"
+            )
+
+    def _check_channel(self) -> None:
+        """What the eavesdropper's worst case (`model.rates.eve_channels`) needs of the channel.
+
+        - eta_LoS <= eta_NLoS: a line-of-sight link never loses more than a blocked one. It is
+          also what makes the ground-to-air gain fall with the horizontal distance at a fixed
+          altitude (`model.channel.ground_to_air_gain`), so that the gains at the disk's
+          distance bounds are the extrema of the gain over the disk; with eta_LoS > eta_NLoS
+          the gain can grow with distance and the worst case would be no bound.
+        - A finite least jamming gain h_{J,E}^lb, at the eavesdropper's farthest position from
+          the jammer: not a disk that is (all but) one point on the jammer at altitude 0. There
+          E would sit on the jammer, a link of length zero (or one whose gain overflows) whose
+          path loss the model does not define, and the jamming it would count is infinite. A
+          user E can sit on is handled instead: its worst-case gain is unbounded, so it is
+          never secure (`model.rates.eve_channels`).
+        """
+        if self.los_excess_loss_db > self.nlos_excess_loss_db:
+            raise ScenarioError(
+                f"scenario field 'los_excess_loss_db' = {self.los_excess_loss_db!r} exceeds "
+                f"'nlos_excess_loss_db' = {self.nlos_excess_loss_db!r}; allowed: "
+                f"los_excess_loss_db in [0, {self.nlos_excess_loss_db!r}] dB (eta_LoS <= "
+                "eta_NLoS: a line-of-sight link loses no more than a blocked one, which keeps "
+                "the gain falling with distance and the eavesdropper's worst case a bound)"
+            )
+        from model.channel import distance_m, ground_to_air_gain  # local, as geometry below
+        from model.geometry import disk_distance_bounds_m
+
+        _, farthest = disk_distance_bounds_m(self.jammer_xy, self.eve_centre, self.eve_radius_m)
+        with np.errstate(divide="ignore", over="ignore"):
+            gain = ground_to_air_gain(farthest, self.eve_altitude_m, self)
+        if not np.isfinite(gain):
+            reach = float(distance_m(farthest, self.eve_altitude_m))
+            raise ScenarioError(
+                f"scenario field 'jammer_xy_m' = {list(self.jammer_xy_m)!r} is {reach:.3g} m "
+                f"from the farthest point of the eavesdropper's disk ('eve_centre_xy_m' = "
+                f"{list(self.eve_centre_xy_m)!r}, 'eve_radius_m' = {self.eve_radius_m!r}, "
+                f"'eve_altitude_m' = {self.eve_altitude_m!r}): E would sit on the jammer, whose "
+                "gain the model's path loss cannot give (it is infinite); allowed: a jammer "
+                "off a disk of radius 0 at altitude 0"
             )
 
     def _check_sizes(self) -> None:

@@ -46,7 +46,7 @@ from model.computing import (
 )
 from model.constraints import SlotViolations
 from model.cost import average_cost
-from model.geometry import distance_to_disk_m, horizontal_distance_m, speed_mps
+from model.geometry import horizontal_distance_m, segment_distance_to_disk_m, speed_mps
 from model.propulsion import flight_energy_j, propulsion_power_w
 from model.rates import (
     EveChannels,
@@ -279,7 +279,12 @@ def slot_flows(
     )
     server_cpu = uav_cpu_hz(off_bits, s.slot_s, s.uav_cycles_per_bit)
     speed = speed_mps(position, next_position, s.slot_s)
-    disk_gap = distance_to_disk_m(next_position, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+    # The whole flight q_S(n) -> q_S(n+1) keeps d_min, not only its end (MODEL.md rule 6); the
+    # distance is needed exactly only below d_min, where it is a violation.
+    disk_gap = segment_distance_to_disk_m(
+        position, next_position, s.eve_centre, s.eve_radius_m, s.eve_altitude_m,
+        exact_below_m=s.min_eve_distance_m,
+    )  # fmt: skip
     return SlotFlows(
         active=active,
         transmitting=transmitting,
@@ -304,7 +309,7 @@ def slot_flows(
             speed=excess_over(speed, s.max_speed_mps) * serving,
             # eq. (eq:1d): z_S(n+1) outside [Z_min, Z_max] [m]
             altitude=_outside(next_position[..., 2], s.min_altitude_m, s.max_altitude_m) * serving,
-            # eq. (eq:1b): d_min minus the distance to E's disk [m]
+            # eq. (eq:1b): d_min minus the distance from the slot's flight to E's disk [m]
             collision=excess_over(-disk_gap, -s.min_eve_distance_m) * serving,
             # eq. (ratesec): R^sec_min minus R^sec_k of a transmission, per user [bit/s]
             secrecy=secrecy_shortfall,

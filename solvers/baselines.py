@@ -4,6 +4,13 @@
 finish soonest together, which suits TDMA (every user transmits in its own share of each slot).
 All return a `model.plan.Plan` and compute nothing of the physics themselves: whatever they need
 to know about a slot they ask the model (`slot_flows`, `slot_transition`).
+
+Each keeps one promise: the plan it returns is one `model.evaluate.evaluate` finds feasible
+(every task finished, no constraint broken in any slot). A greedy rule can still end with data
+left or a budget overrun in a scenario it was not made for, so every generator hands its plan to
+the model before returning it (`_judged`) and raises `InfeasiblePlanError` otherwise, naming
+what breaks; the plan and its evaluation come along for a caller that reports how far the
+heuristic got.
 """
 
 from __future__ import annotations
@@ -13,28 +20,103 @@ import math
 import numpy as np
 
 from model.computing import local_bits
+from model.evaluate import Evaluation, evaluate
 from model.geometry import distance_to_disk_m, horizontal_distance_m
-from model.plan import Plan
+from model.plan import Plan, PlanError
 from model.propulsion import (
     cheapest_propulsion_power_w,
     economical_speed_mps,
     propulsion_power_w,
 )
 from model.scenario import MAX_LOCAL_SLOTS
-from model.transition import check_scheme, initial_state, layout, slot_flows, slot_transition
+from model.transition import (
+    check_scheme,
+    gains_to_uav,
+    initial_state,
+    layout,
+    slot_flows,
+    slot_transition,
+    time_share,
+)
 from solvers.safety import safe_powers
 
 __all__ = [
+    "InfeasiblePlanError",
     "NoFeasiblePlanError",
     "fly_and_serve_plan",
     "local_plan",
     "loiter_offset_m",
     "shared_hover_plan",
+    "what_breaks",
 ]
 
 
 class NoFeasiblePlanError(RuntimeError):
     """A generator found no plan that keeps every constraint; the message says which and where."""
+
+
+class InfeasiblePlanError(NoFeasiblePlanError):
+    """A heuristic built a plan that the model finds infeasible.
+
+    Attributes
+    ----------
+    plan : Plan
+        The plan it built, which must not be used as a feasible one.
+    evaluation : Evaluation
+        The model's verdict on it (which constraints break, the data left).
+    """
+
+    def __init__(self, message: str, plan: Plan, evaluation: Evaluation):
+        super().__init__(message)
+        self.plan = plan
+        self.evaluation = evaluation
+
+    def __reduce__(self):
+        # The default would call __init__ with the message only (a study's worker pickles it).
+        return type(self), (str(self), self.plan, self.evaluation)
+
+
+def what_breaks(scenario, evaluation: Evaluation) -> str:
+    """What makes an evaluated plan infeasible, as a clause: the users left with data, each
+    broken constraint with its slot count and worst violation, and the UAV energy used."""
+    e = evaluation
+    left = [
+        f"user {user + 1} with {e.user_unfinished_bits[user]:.4g} bit unfinished"
+        for user in np.flatnonzero(e.user_unfinished_bits > 0.0)
+    ]
+    broken = [
+        f"{kind} broken in {report.slots} slot(s) (worst {report.worst:.4g} {report.unit})"
+        for kind, report in e.violations.items()
+        if report.slots
+    ]
+    return (
+        f"leaves {', '.join(left) or 'no data unfinished'}"
+        + (f"; {', '.join(broken)}" if broken else "")
+        + f" (UAV energy {e.uav_energy_j:.6g} J of {scenario.uav_energy_budget_j:g} J)"
+    )
+
+
+def _judged(scenario, plan: Plan, scheme: str | None, heuristic: str) -> Plan:
+    """`plan` if the model finds it feasible with `scheme` (None: a plan that sends nothing,
+    which either scheme judges the same); `InfeasiblePlanError` otherwise, the message naming
+    the heuristic, the scheme and what breaks (`what_breaks`); `PlanError`, naming the
+    heuristic, for a plan the model cannot judge (too large to evaluate, say)."""
+    name = heuristic if scheme is None else f"{heuristic} (scheme {scheme})"
+    try:
+        evaluation = evaluate(scenario, plan, scheme or "noma")
+    except PlanError as error:
+        raise PlanError(
+            f"{name}: its plan of {plan.num_slots} slots cannot be judged, so it is not "
+            f"handed over: {error}"
+        ) from None
+    if evaluation.feasible:
+        return plan
+    raise InfeasiblePlanError(
+        f"{name} found no feasible plan: its plan of {evaluation.num_slots} slots "
+        f"{what_breaks(scenario, evaluation)}",
+        plan,
+        evaluation,
+    )
 
 
 def local_plan(scenario) -> Plan:
@@ -43,18 +125,26 @@ def local_plan(scenario) -> Plan:
     The UAV never starts its mission (``uav_serving`` is 0 throughout), so it uses no energy and
     its trajectory is not judged; the plan lasts the ceil(L_k C_k / (F_max delta_t)) slots the
     users need (2000 slots, 1000 s, at the defaults).
+
+    Raises
+    ------
+    InfeasiblePlanError
+        If the model finds the plan infeasible (see the module docstring).
+    model.plan.PlanError
+        If the plan is too large for `evaluate` to judge (`model.evaluate.MAX_EVALUATION_BYTES`).
     """
     bits_per_slot = local_bits(
         scenario.max_user_cpu_hz, scenario.slot_s, scenario.user_cycles_per_bit
     )
     num_slots = math.ceil(scenario.task_bits / bits_per_slot)
     k = scenario.num_users
-    return Plan(
+    plan = Plan(
         positions_m=np.tile(scenario.uav_start, (num_slots + 1, 1)),
         tx_power_w=np.zeros((num_slots, k)),
         cpu_hz=np.full((num_slots, k), scenario.max_user_cpu_hz),
         uav_serving=np.zeros(num_slots, dtype=bool),
     )
+    return _judged(scenario, plan, None, "all-local")
 
 
 def fly_and_serve_plan(
@@ -65,9 +155,10 @@ def fly_and_serve_plan(
     The UAV cruises at the altitude in [Z_min, Z_max] farthest from the eavesdropper's, visits the
     users in nearest-neighbour order from q_S(0) at full speed and hovers above each until its
     task is done. In every slot each user computes at F_max and, of the users with data, the
-    largest set found greedily transmits at P_max: start with all of them and silence, one at a
-    time, the one furthest below R^sec_min (or, if the UAV's CPU is exceeded, the one offloading
-    least) until every transmission is secure. The plan ends when all data is done.
+    largest set found greedily transmits at full power (`_secure_transmitters`): start with all
+    of them and silence, one at a time, the one furthest below R^sec_min (or, if the UAV's CPU
+    is exceeded, the one offloading least) until every transmission is secure. The plan ends
+    when all data is done.
 
     Parameters
     ----------
@@ -84,6 +175,9 @@ def fly_and_serve_plan(
     ------
     NoFeasiblePlanError
         If a waypoint breaks collision avoidance, or the budget does not last one slot in hover.
+    InfeasiblePlanError
+        If the plan it builds is infeasible (data left when the slots run out, the UAV's energy
+        overspent, ...); the message names what breaks.
     """
     check_scheme(scheme)
     s = scenario
@@ -122,7 +216,8 @@ def fly_and_serve_plan(
             cpus.append(cpu)
         if not (state.remaining_bits > 0.0).any() or len(powers) >= max_slots:
             break
-    return Plan(np.array(positions), np.array(powers), np.array(cpus))
+    plan = Plan(np.array(positions), np.array(powers), np.array(cpus))
+    return _judged(s, plan, scheme, "fly-and-serve" + (", loitering" if loiter else ""))
 
 
 def _slots_of_budget(scenario, power_w: float) -> int:
@@ -186,12 +281,47 @@ def _visit_order(scenario) -> list[int]:
 
 
 def _secure_transmitters(scenario, layout_, state, scheme) -> np.ndarray:
-    """P_max for the largest set of users with data found greedily whose transmissions are all
-    secure and fit the UAV's CPU: the safety layer's power step (`solvers.safety.safe_powers`)
-    from everyone at P_max, which drops the user furthest below R_min^sec (or, past F_S^max,
-    the smallest contributor) until every transmission holds."""
-    everyone = np.where(state.remaining_bits > 0.0, scenario.max_tx_power_w, 0.0)
-    return safe_powers(scenario, layout_, state.position_m, everyone, scheme=scheme)
+    """Full power for the largest set of users with data found greedily whose transmissions are
+    all secure and fit the UAV's CPU: the safety layer's power step
+    (`solvers.safety.safe_powers`) from everyone at full power, which drops the user furthest
+    below R_min^sec (or, past F_S^max, the smallest contributor) until every transmission holds.
+
+    Full power is P_max, or less where P_max alone would overfill the UAV's CPU
+    (`_cpu_filling_power_w`): else, with a quiet channel (a low sigma_S^2), the layer silences a
+    user whose rate alone exceeds F_S^max / C_S in every slot, and the user is never served.
+    """
+    s = scenario
+    gain_to_uav = gains_to_uav(s, layout_, state.position_m)
+    full = np.minimum(s.max_tx_power_w, _cpu_filling_power_w(s, gain_to_uav, scheme))
+    everyone = np.where(state.remaining_bits > 0.0, full, 0.0)
+    return safe_powers(s, layout_, state.position_m, everyone, scheme=scheme)
+
+
+# The share of F_S^max a user alone at `_cpu_filling_power_w` fills: a hair below all of it, so
+# that rounding in the rate never puts its bits over the CPU. [1]
+CPU_FILL = 1.0 - 1e-9
+
+
+def _uav_cpu_bits_per_slot(scenario) -> float:
+    """The bits the UAV computes in a slot at F_S^max, eq. (fsk) solved for L^off. [bit]"""
+    return scenario.max_uav_cpu_hz * scenario.slot_s / scenario.uav_cycles_per_bit
+
+
+def _cpu_filling_power_w(scenario, gain_to_uav, scheme: str) -> np.ndarray:
+    """(K,) the power at which each user alone fills `CPU_FILL` of the UAV's CPU. [W]
+
+    The rate at S that fills it is F_S^max / C_S (eq. (fsk)); with nobody interfering the SINR
+    at S is h_{k,S} p_k / sigma_S^2 (eq. (SNRkS), the first term of eq. (tdmasc)), so the rate
+    B s log2(1 + SINR) reaches it at p_k = (2^(R / (B s)) - 1) sigma_S^2 / h_{k,S}. A user's
+    credited bits come from its secrecy rate, below its rate at S, which interference only
+    lowers: at this power or less a user alone never overfills the CPU. inf where no power
+    could (the exponent beyond float range).
+    """
+    s = scenario
+    rate_bps = CPU_FILL * _uav_cpu_bits_per_slot(s) / s.slot_s
+    exponent = rate_bps * math.log(2.0) / (s.bandwidth_hz * time_share(scheme, s.num_users))
+    with np.errstate(over="ignore", divide="ignore"):  # beyond float range is no limit: inf
+        return np.expm1(exponent) * s.noise_at_uav_w / np.asarray(gain_to_uav)
 
 
 # Hover candidates of `shared_hover_plan` lie on a grid of this spacing, at Z_min and Z_max. [m]
@@ -206,9 +336,10 @@ def shared_hover_plan(
     Each time the set of users with data changes, the UAV picks, among grid points at Z_min and
     Z_max that keep d_min from the eavesdropper's disk, the one minimising the slots to fly there
     plus the slots the slowest remaining user then needs (alone at P_max and F_max, by the
-    model's rates), and flies there at full speed. In every slot the largest set of users found
-    greedily transmits at P_max (drop the one furthest below R_min^sec, or the smallest
-    offloader when the UAV's CPU is exceeded) and everyone computes at F_max.
+    model's rates, offloading at most what the UAV's CPU computes), and flies there at full
+    speed. In every slot the largest set of users found greedily transmits at full power (drop
+    the one furthest below R_min^sec, or the smallest offloader when the UAV's CPU is exceeded;
+    `_secure_transmitters`) and everyone computes at F_max.
 
     Parameters
     ----------
@@ -226,6 +357,8 @@ def shared_hover_plan(
     NoFeasiblePlanError
         If no grid point keeps d_min from the eavesdropper's disk, or the budget does not last
         one slot at the economical speed.
+    InfeasiblePlanError
+        If the plan it builds is infeasible; the message names what breaks.
     """
     s = scenario
     layout_ = layout(s)
@@ -268,7 +401,8 @@ def shared_hover_plan(
         positions.append(state.position_m)
         powers.append(power)
         cpus.append(cpu)
-    return Plan(np.array(positions), np.array(powers), np.array(cpus))
+    plan = Plan(np.array(positions), np.array(powers), np.array(cpus))
+    return _judged(s, plan, scheme, "shared-hover" + (", loitering" if loiter else ""))
 
 
 def _hover_candidates(scenario) -> np.ndarray:
@@ -287,7 +421,8 @@ def _hover_candidates(scenario) -> np.ndarray:
 
 
 def _bits_alone_per_slot(scenario, layout_, points, scheme) -> np.ndarray:
-    """(M, K) bits each user offloads in a slot at each point alone at P_max (0 if insecure)."""
+    """(M, K) bits each user offloads in a slot at each point alone at P_max (0 if insecure),
+    at most what the UAV computes in a slot (`_secure_transmitters` keeps a user within it)."""
     s = scenario
     k, m = s.num_users, points.shape[0]
     positions = np.repeat(points[:, None, :], k, axis=1)  # (M, K, 3): one slot per user alone
@@ -303,4 +438,6 @@ def _bits_alone_per_slot(scenario, layout_, points, scheme) -> np.ndarray:
         alone > 0.0,
         scheme=scheme,
     )
-    return flows.offloaded_bits[:, np.arange(k), np.arange(k)]
+    return np.minimum(
+        flows.offloaded_bits[:, np.arange(k), np.arange(k)], _uav_cpu_bits_per_slot(s)
+    )

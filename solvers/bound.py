@@ -71,6 +71,17 @@ The argument
      sum rate's power, and their least). The delay-only weights are scaled up by the largest
      s that keeps every term >= 0; the excess over the delay-only bound is the energy part.
 
+(R)  **Any K.** A4-A7 enumerate the 2^K sets of users; beyond `EXACT_MAX_USERS` users the
+     relaxed bound of `relaxed_chain_slots` is used instead: A7's chain over set sizes, the
+     i-th completion no earlier than the least makespan of any i users (sum rate of the i
+     largest SNR ceilings less the i smallest E rates, the i largest single-user ceilings,
+     weighted ceilings, the i-th least makespan alone); delay only.
+
+Infinite gains: a user E can sit on (h^ub_{k,E} = inf) never has a positive secrecy rate and
+is dropped from every set (`Bound.insecure_users`); a cell touching a user at altitude 0
+(a tiny Z_min, within the altitude tolerance) has an infinite ceiling that only the UAV's
+CPU caps, and energy is then not priced.
+
 Parts: `Bound.delay_part` is a bound on the delay cost w_2 c_T T_c / K of every feasible plan
 on its own; `Bound.energy_part` is what pricing energy adds to it, so the sum (`Bound.value`)
 bounds U_c. Neither part is a bound on the energy cost on its own.
@@ -156,12 +167,14 @@ class Bound:
     user_delay_s: np.ndarray  # (K,) each user's own least delay (alone, A6 with S = {k}) [s]
     scheme: str
     arguments: dict[str, tuple[str, ...]]  # part -> the steps it rests on
-    method: str  # "orders" (A7 over every order) or "chain" (A7's chain bound alone)
-    order: tuple[int, ...]  # the completion order (users from 1) attaining the least bound
+    # "orders" (A7 over every order), "chain" (A7's chain bound alone) or "relaxed" (step R)
+    method: str
+    order: tuple[int, ...]  # the completion order (users from 1) attaining it; () if relaxed
     chain_delay_s: float  # the chain bound on T_c (A7), <= delay_s
     serving_slots_max: int  # M of (A5)
     cells: int  # cells of the fine grid
     seconds: float  # wall time of the call [s]
+    insecure_users: tuple[int, ...] = ()  # users (from 1) E can sit on: never a secure rate
     details: dict = field(default_factory=dict, repr=False)
 
     def to_dict(self) -> dict:
@@ -178,6 +191,7 @@ class Bound:
             "chain_delay_s": self.chain_delay_s,
             "serving_slots_max": self.serving_slots_max,
             "cells": self.cells,
+            "insecure_users": list(self.insecure_users),
             "arguments": {part: list(steps) for part, steps in self.arguments.items()},
             "seconds": self.seconds,
         }
@@ -199,6 +213,19 @@ ARGUMENTS = {
     "energy": (
         "A9 energy priced against delay: weights scaled while each slot's value net of its "
         "least energy (closed-form power and CPU optima) stays below its delay cost",
+    ),
+}
+
+RELAXED_ARGUMENTS = {
+    "delay": (
+        *ARGUMENTS["delay"][:3],
+        "A4 per slot and set size i: the i largest SNR ceilings' sum rate less the i smallest "
+        "eavesdropper rates (NOMA), the i largest single-user ceilings, UAV CPU cap, local "
+        "computing at F_max",
+        ARGUMENTS["delay"][4],
+        "R chain over set sizes: the i-th completion no earlier than the least makespan of "
+        "any i users (unweighted, weighted, and the i-th least makespan alone)",
+        ARGUMENTS["delay"][7],
     ),
 }
 
@@ -254,10 +281,11 @@ def cell_gain_ceiling(scenario, users_xy_m, low_m, high_m, rim=None):
         s.los_env_a,
         s.los_env_b,
     )
-    least_loss_db = np.minimum(
-        mean_path_loss_db(least_distance, low_elevation, *constants),
-        mean_path_loss_db(least_distance, high_elevation, *constants),
-    )
+    with np.errstate(divide="ignore"):  # a cell touching a user at altitude 0: loss -inf
+        least_loss_db = np.minimum(
+            mean_path_loss_db(least_distance, low_elevation, *constants),
+            mean_path_loss_db(least_distance, high_elevation, *constants),
+        )
     return channel_gain(least_loss_db) * (1.0 + CEILING_RTOL)
 
 
@@ -287,7 +315,13 @@ def vertex_sum_ceiling_bits(snr_at_uav, rate_at_eve_bps, bandwidth_hz, slot_s):
     snr = np.asarray(snr_at_uav, dtype=float)
     k = snr.shape[-1]
     member = _subset_masks(k).astype(float)
-    total_rate = rate_bps(snr @ member.T, bandwidth_hz)
+    infinite = np.isinf(snr)
+    if infinite.any():  # inf x 0 would make a NaN of every set without the user
+        total_snr = np.where(infinite, 0.0, snr) @ member.T
+        total_snr[(infinite @ member.T) > 0.0] = np.inf
+    else:
+        total_snr = snr @ member.T
+    total_rate = rate_bps(total_snr, bandwidth_hz)
     value = offloaded_bits(total_rate - member @ np.asarray(rate_at_eve_bps), slot_s)
     return _subset_max(np.maximum(value, 0.0), k)
 
@@ -340,6 +374,20 @@ def weighted_capacity(subset_bits, weights, members):
 
 
 # --- the bound ----------------------------------------------------------------------------------
+METHODS = ("auto", "exact", "relaxed")
+# The most users the exact argument (subsets of users, steps A4-A7) takes: its time and memory
+# grow as 2^K (and K! orders up to K = 5). Measured on a 2-core machine without AVX-512
+# (random layout 0, NOMA, `benchmarks/bench_bound.py`): K = 5 2.4 s, 8 3.3 s, 10 6.5 s,
+# 12 34 s, 13 91 s, 14 > 200 s; beyond 10 the grid is also coarsened so much (47 m cells at
+# K = 10, 142 m at 13) that the relaxed bound on the default grid is as tight or tighter.
+EXACT_MAX_USERS = 10
+# The relaxed bound's grid is made coarser beyond this many cells (its time grows as cells x K
+# log K: about 20 s at K = 100 on the default grid's 2e5 cells); its (cell, user) values are
+# computed in chunks of `RELAXED_CHUNK_CELLS` cells, so memory stays at a few hundred MB.
+MAX_RELAXED_CELLS = 400_000
+RELAXED_CHUNK_CELLS = 8192
+
+
 def lower_bound(
     scenario,
     scheme: str = "noma",
@@ -347,6 +395,7 @@ def lower_bound(
     cell_m: float = DEFAULT_CELL_M,
     layer_m: float = DEFAULT_LAYER_M,
     max_orders: int = DEFAULT_MAX_ORDERS,
+    method: str = "auto",
 ) -> Bound:
     """A lower bound on the cost U_c of every feasible plan (see the module docstring).
 
@@ -356,12 +405,18 @@ def lower_bound(
     scheme : {"noma", "tdma"}
     cell_m : float
         Horizontal size of the certificate's cells; finer is tighter and slower (any size is
-        valid). It is made coarser where the table would exceed `MAX_TABLE_ENTRIES`. [m]
+        valid). It is made coarser where the table would exceed `MAX_TABLE_ENTRIES` (exact) or
+        `MAX_RELAXED_CELLS` cells (relaxed). [m]
     layer_m : float
         Thickness of the altitude layers. [m]
     max_orders : int
         Enumerate the K! completion orders (step A7) when there are at most this many;
-        otherwise use the chain bound alone.
+        otherwise use the chain bound alone (exact method only).
+    method : {"auto", "exact", "relaxed"}
+        "exact": the argument over every set of users (A4-A9), exponential in K and so
+        refused beyond `EXACT_MAX_USERS` users; "relaxed": the bound over set sizes instead of
+        sets (`relaxed_chain_slots`, step R), polynomial in K, delay only; "auto": exact up to
+        `EXACT_MAX_USERS` users, relaxed beyond.
 
     Returns
     -------
@@ -370,15 +425,25 @@ def lower_bound(
     Raises
     ------
     ValueError
-        For an unknown scheme (naming it and the allowed ones) or a non-positive cell size.
+        For an unknown scheme or method (naming it and the allowed ones), a non-positive cell
+        size, or "exact" with more than `EXACT_MAX_USERS` users (naming K and the limit).
     """
     started = time.perf_counter()
     check_scheme(scheme)
     for name, value in (("cell_m", cell_m), ("layer_m", layer_m)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
             raise ValueError(f"{name} = {value!r} is not allowed; allowed: a number > 0 [m]")
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r} is not allowed; allowed: {', '.join(METHODS)}")
     s = scenario
     k = s.num_users
+    if method == "exact" and k > EXACT_MAX_USERS:
+        raise ValueError(
+            f"method = 'exact' with num_users = {k} is not allowed; allowed: num_users in "
+            f"[1, {EXACT_MAX_USERS}] (its time and memory grow as 2^K); use method 'relaxed' "
+            "or 'auto'"
+        )
+    exact = method == "exact" or (method == "auto" and k <= EXACT_MAX_USERS)
     need_bits = max(s.task_bits - FINISHED_BELOW_BITS, 0.0)
     least_power_w = least_propulsion_power_w(s)
     if least_power_w > 0.0:
@@ -387,14 +452,40 @@ def lower_bound(
         )
     else:
         serving_max = math.inf
-    fine = _capacity_tables(s, scheme, cell_m, layer_m, serving_max)
-    coarse = _capacity_tables(s, scheme, COARSE_FACTOR * cell_m, layer_m, serving_max)
-
-    makespans = _chain_makespans(fine, coarse, need_bits)
-    chain_slots, chain_order = _best_chain(makespans, k)
     # Units of K U_c: alpha per user-slot of delay, beta per joule (eq. (AverCost)).
     alpha = s.delay_weight * s.delay_unit_cost * s.slot_s
     beta = s.energy_weight * s.energy_unit_cost
+    insecure = _eve(s, scheme).insecure
+    if not exact:
+        relaxed = relaxed_chain_slots(s, scheme, cell_m, layer_m, serving_max, need_bits)
+        delay_part = alpha * relaxed.slots / k
+        return Bound(
+            value=delay_part,
+            delay_part=delay_part,
+            energy_part=0.0,
+            delay_s=s.slot_s * relaxed.slots,
+            user_delay_s=relaxed.user_slots * s.slot_s,
+            scheme=scheme,
+            arguments=dict(RELAXED_ARGUMENTS),
+            method="relaxed",
+            order=(),
+            chain_delay_s=s.slot_s * relaxed.slots,
+            serving_slots_max=int(min(serving_max, np.iinfo(np.int64).max)),
+            cells=relaxed.cells,
+            seconds=time.perf_counter() - started,
+            insecure_users=tuple(int(user) + 1 for user in np.flatnonzero(insecure)),
+            details={"orders_examined": 0, "cell_m": relaxed.cell_m},
+        )
+    fine = _capacity_tables(s, scheme, cell_m, layer_m, serving_max)
+    coarse = _capacity_tables(s, scheme, COARSE_FACTOR * cell_m, layer_m, serving_max)
+    if not np.isfinite(fine.snr_per_w).all() or not np.isfinite(coarse.snr_per_w).all():
+        # A cell touching a user at altitude 0 has an infinite gain ceiling: the energy steps'
+        # closed forms (A9) have no finite optimum there, so energy is not priced (a part of 0
+        # is valid: U_c is at least its delay term).
+        beta = 0.0
+
+    makespans = _chain_makespans(fine, coarse, need_bits)
+    chain_slots, chain_order = _best_chain(makespans, k)
     method, order, examined = "chain", chain_order, 0
     total = delay_only = alpha * chain_slots
     if math.factorial(k) <= max_orders and alpha > 0.0:
@@ -421,8 +512,152 @@ def lower_bound(
         serving_slots_max=int(min(serving_max, np.iinfo(np.int64).max)),
         cells=fine.cells,
         seconds=time.perf_counter() - started,
+        insecure_users=tuple(int(user) + 1 for user in np.flatnonzero(insecure)),
         details={"orders_examined": examined, "cell_m": fine.cell_m},
     )
+
+
+@dataclass(frozen=True, eq=False)
+class RelaxedChain:
+    """What `relaxed_chain_slots` returns: the bound on sum_k n_k and its parts."""
+
+    slots: float  # lower bound on sum_k n_k, user-slots
+    completion_slots: np.ndarray  # (K,) lower bound on the i-th completion n_(i), slots
+    user_slots: np.ndarray  # (K,) each user's least makespan alone (A6 with S = {k}), slots
+    cells: int
+    cell_m: float
+
+
+def relaxed_chain_slots(scenario, scheme, cell_m, layer_m, serving_max, need_bits) -> RelaxedChain:
+    """Step R: the chain bound of A7 over set sizes instead of sets; time and memory
+    polynomial in K (K log K per cell).
+
+    With the users sorted by completion and P_i the first i of them, n_(i) is at least
+    T(P_i) (A6), and T(P_i) is at least the least makespan over every set of i users. For
+    that, the largest delivery over the sets of i users is bounded at each cell, in three ways
+    (each a true bound for every set of i users; any of them is valid, their largest is used):
+
+    (R1) unweighted: a set T of i users gets at most
+         F(i) = min(C_S, max_{j<=i} delta [B s log2(1 + S_j) - R_j]^+, sum of the i largest
+         c_k) + i l, with S_j the sum of the j largest SNR ceilings at the cell, R_j the sum of
+         the j smallest eavesdropper rates (A3), c_k the user's secrecy ceiling alone, C_S the
+         UAV's CPU cap and l the local bits: A4's vertex bound of a subset T' of j users
+         replaced by its largest SNRs and smallest E rates, and the multiple-access sum rate
+         is at most the sum of the single-user rates (log2(1 + x) is subadditive). With TDMA,
+         only the second and last terms (a user's share is its own). Every user of P_i
+         receives L', so the first n slots must deliver i L' (the least n is T_i^(1)).
+    (R2) weighted: with fixed weights w_k > 0 (1 / the user's ceiling straight above it at
+         Z_min, plus l), sum_{k in T} w_k x_k <= the sum of the i largest w_k (c_k + l) at the
+         cell, and sum_{k in P_i} w_k L' >= L' times the sum of the i smallest w_k (T_i^(2)).
+    (R3) alone: P_i holds i users, so its last one needs at least the i-th least makespan
+         alone, T({k}) of A6 (the same number as the exact method's on the same grid).
+
+    Each slot's bound is the largest over the cells reachable in it (A1) until M (A5), local
+    computing alone after; each makespan is rounded up (A8). n_(i) >= n_(i-1), so the running
+    maximum over i is taken, and sum_k n_k >= sum_i max(T_i^(1), T_i^(2), T_i^(3)). Energy is
+    not priced (U_c is at least its delay term). What it gives up against the exact method:
+    the structure of the sets (the i users of a prefix are not all the best ones at every
+    cell) and the Lagrangian of A7 per order.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    scheme : {"noma", "tdma"}
+    cell_m, layer_m : float
+        The grid of A1 (made coarser beyond `MAX_RELAXED_CELLS` cells). [m]
+    serving_max : float
+        M of step A5, slots.
+    need_bits : float
+        L', bits.
+
+    Returns
+    -------
+    RelaxedChain
+    """
+    s = scenario
+    k = s.num_users
+    grid = _grid(s, cell_m, layer_m, serving_max, 1, MAX_RELAXED_CELLS)
+    eve = _eve(s, scheme)
+    cap = _cpu_cap_bits(s)
+    local = _local_bits_per_slot(s)
+    per_bit = s.slot_s * s.bandwidth_hz * eve.share  # bits per unit of log2(1 + SNR)
+    least_eve_bits = np.cumsum(np.sort(eve.rate_bps)) * s.slot_s  # delta R_j, (K,)
+    weights = _relaxed_weights(s, eve, cap, local)
+    full_slot = int(grid.reach.max()) if grid.reach.size else 0
+    sizes = np.arange(1, k + 1)
+    smallest_weights = np.cumsum(np.sort(weights))
+    largest_weights = np.cumsum(-np.sort(-weights))
+    # Per reach slot r: the largest per-set-size delivery over the cells first reachable in r,
+    # at least what local computing alone delivers (a slot with no cell reachable still has it).
+    unweighted = np.tile(sizes * local, (full_slot + 1, 1))
+    weighted = np.tile(largest_weights * local, (full_slot + 1, 1))
+    alone = np.full((full_slot + 1, k), local)
+    for first in range(0, grid.reach.size, RELAXED_CHUNK_CELLS):
+        part = slice(first, first + RELAXED_CHUNK_CELLS)
+        snr = _uav_snr(s, grid.low[part], grid.high[part], grid.rim[part], eve)
+        user_bits = _secrecy_bits(s, snr, eve, cap)  # (c, K), capped
+        best_sum = np.cumsum(-np.sort(-user_bits, axis=1), axis=1)  # sum of the i largest c_k
+        if scheme == "noma":
+            top_snr = np.cumsum(-np.sort(-snr, axis=1), axis=1)
+            vertex = np.maximum(per_bit * np.log2(1.0 + top_snr) - least_eve_bits, 0.0)
+            vertex = np.maximum.accumulate(vertex * (1.0 + CEILING_RTOL), axis=1)
+            best_sum = np.minimum(best_sum, vertex)
+        cell_unweighted = np.minimum(best_sum, cap) + sizes * local
+        cell_weighted = np.cumsum(-np.sort(-(weights * (user_bits + local)), axis=1), axis=1)
+        reach = grid.reach[part]
+        for table, values in (
+            (unweighted, cell_unweighted),
+            (weighted, cell_weighted),
+            (alone, user_bits + local),
+        ):
+            np.maximum.at(table, reach, values)
+    # Slot m may use every cell first reachable by m: running maxima over the reach slots.
+    for table in (unweighted, weighted, alone):
+        np.maximum.accumulate(table, axis=0, out=table)
+    user_slots = np.array(
+        [
+            _slots_needed(
+                alone[:full_slot, user], alone[full_slot, user], local, need_bits, serving_max
+            )
+            for user in range(k)
+        ],
+        dtype=float,
+    )
+    completion = np.sort(user_slots)
+    for i in range(k):
+        by_bits = _slots_needed(
+            unweighted[:full_slot, i],
+            unweighted[full_slot, i],
+            sizes[i] * local,
+            sizes[i] * need_bits,
+            serving_max,
+        )
+        by_weights = _slots_needed(
+            weighted[:full_slot, i],
+            weighted[full_slot, i],
+            local * largest_weights[i],
+            need_bits * smallest_weights[i],
+            serving_max,
+        )
+        completion[i] = max(completion[i], by_bits, by_weights)
+    completion = np.maximum.accumulate(completion)
+    return RelaxedChain(
+        slots=float(completion.sum()),
+        completion_slots=completion,
+        user_slots=user_slots,
+        cells=int(grid.reach.size),
+        cell_m=grid.cell_m,
+    )
+
+
+def _relaxed_weights(s, eve: _Eve, cap, local):
+    """Weights of (R2): 1 / (the user's secrecy ceiling at the point straight above it at
+    Z_min, plus its local bits), a cheap stand-in for its best slot (any w > 0 is valid)."""
+    above = np.column_stack([s.users_xy, np.full(s.num_users, s.min_altitude_m)])
+    snr = _uav_snr(s, above, above, np.zeros(s.num_users, dtype=bool), eve)
+    bits = np.diagonal(_secrecy_bits(s, snr, eve, cap)) + local
+    finite = np.isfinite(bits) & (bits > 0.0)
+    return np.where(finite, 1.0 / np.where(finite, bits, 1.0), 1.0 / max(local, 1e-30))
 
 
 @dataclass(frozen=True, eq=False)
@@ -446,8 +681,21 @@ class _Tables:
     scenario: object
 
 
-def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
-    k = s.num_users
+@dataclass(frozen=True, eq=False)
+class _Grid:
+    """The cells of step A1: corners, rim flags and the first slot each can be occupied, for
+    the kept cells only (not wholly within d_min of the disk, reachable before M)."""
+
+    low: np.ndarray  # (M, 3) lower corners [m]
+    high: np.ndarray  # (M, 3) upper corners [m]
+    rim: np.ndarray  # (M,) on the rim of the box (stands for every point outside it)
+    reach: np.ndarray  # (M,) first slot the cell can be occupied (int64)
+    cell_m: float  # the horizontal cell size used [m]
+
+
+def _grid(s, cell_m, layer_m, serving_max, entries_per_cell, max_entries) -> _Grid:
+    """Step A1 on a grid of `cell_m` x `cell_m` x `layer_m` cells, made coarser while the
+    cells times `entries_per_cell` exceed `max_entries` (what a table over them may hold)."""
     corners = np.vstack([s.users_xy, s.uav_start[None, :2]])
     box_low, box_high = corners.min(axis=0), corners.max(axis=0)
     z_nominal = s.max_altitude_m - s.min_altitude_m
@@ -455,7 +703,7 @@ def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
     while True:
         nx = max(1, math.ceil((box_high[0] - box_low[0]) / cell_m - 1e-9))
         ny = max(1, math.ceil((box_high[1] - box_low[1]) / cell_m - 1e-9))
-        if nx * ny * layers * (1 << k) <= MAX_TABLE_ENTRIES or (nx == 1 and ny == 1):
+        if nx * ny * layers * entries_per_cell <= max_entries or (nx == 1 and ny == 1):
             break
         cell_m *= 1.25
     z_slack = max(RELAXED_RTOL * max(abs(s.min_altitude_m), abs(s.max_altitude_m)), 2e-6)
@@ -484,29 +732,93 @@ def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
     )
     colliding = ~rim & (reach > 0) & (widest < s.min_eve_distance_m * (1.0 - RELAXED_RTOL))
     keep = ~colliding & (reach < serving_max)
+    return _Grid(low[keep], high[keep], rim[keep], reach[keep].astype(np.int64), float(cell_m))
 
-    # A2-A4: ceilings per cell.
-    gain = cell_gain_ceiling(s, s.users_xy, low[keep], high[keep], rim[keep])
+
+@dataclass(frozen=True, eq=False)
+class _Eve:
+    """Step A3 for each user: E's least rate at P_max and its SINR per watt, and the users E
+    can sit on (an infinite worst-case gain: no power gives them a positive secrecy rate)."""
+
+    rate_bps: np.ndarray  # (K,) lower bound of R^ub_{k,E} at P_max; 0 for an insecure user
+    sinr_per_w: np.ndarray  # (K,) E's SINR per watt, interferers at P_max; 0 if insecure [1/W]
+    insecure: np.ndarray  # (K,) bool: the user never transmits securely
+    power_w: np.ndarray  # (K,) P_max widened by the tolerance [W]
+    share: float  # the share of a slot a user transmits in
+
+
+def _eve(s, scheme) -> _Eve:
+    k = s.num_users
     share = time_share(scheme, k)
     power_w = np.full(k, s.max_tx_power_w * (1.0 + RELAXED_RTOL))
     eve = eve_channels(s)
-    sinr_at_eve = eve_worst_case_sinr(
-        eve, power_w, s.jammer_power_w, s.noise_at_eve_w, noma=scheme == "noma"
-    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sinr_at_eve = eve_worst_case_sinr(
+            eve, power_w, s.jammer_power_w, s.noise_at_eve_w, noma=scheme == "noma"
+        )
+    # A user the eavesdropper can sit on (E at altitude 0 inside the user's reach of the
+    # disk: h^ub_{k,E} = inf) has R^ub_{k,E} = inf at every power > 0, so it offloads nothing;
+    # it is dropped from every set (rate and SNR 0), which every step below reads as "adds no
+    # bits". Another user's SINR at E may be 0 then (an infinite interferer): still a lower
+    # bound of its rate, as A3 needs.
+    insecure = ~np.isfinite(eve.user_gain_ub) | ~np.isfinite(sinr_at_eve)
+    sinr_at_eve = np.where(insecure, 0.0, sinr_at_eve)
     rate_at_eve = rate_bps(sinr_at_eve, s.bandwidth_hz, share) * (1.0 - CEILING_RTOL)
-    snr_at_uav = uav_sinr(gain, power_w, s.noise_at_uav_w, noma=False)
+    return _Eve(
+        rate_bps=rate_at_eve,
+        sinr_per_w=sinr_at_eve / power_w * (1.0 - CEILING_RTOL),
+        insecure=insecure,
+        power_w=power_w,
+        share=share,
+    )
+
+
+def _uav_snr(s, grid_low, grid_high, grid_rim, eve: _Eve):
+    """(M, K) SNR ceilings h_k P_max / sigma_S^2 at the cells (step A2), 0 for an insecure user;
+    inf where a cell touches a user at altitude 0 (allowed within the altitude tolerance when
+    Z_min is tiny): only the UAV's CPU cap bounds such a cell."""
+    gain = cell_gain_ceiling(s, s.users_xy, grid_low, grid_high, grid_rim)
+    snr = uav_sinr(gain, eve.power_w, s.noise_at_uav_w, noma=False)
+    return np.where(eve.insecure, 0.0, snr)
+
+
+def _secrecy_bits(s, snr_at_uav, eve: _Eve, cpu_cap_bits):
+    """(M, K) each user's secrecy ceiling alone at P_max, bits per slot, capped by the CPU."""
     user_bits = offloaded_bits(
-        secrecy_rate_bps(rate_bps(snr_at_uav, s.bandwidth_hz, share), rate_at_eve), s.slot_s
+        secrecy_rate_bps(rate_bps(snr_at_uav, s.bandwidth_hz, eve.share), eve.rate_bps), s.slot_s
     ) * (1.0 + CEILING_RTOL)
-    cpu_cap_bits = s.max_uav_cpu_hz * (1.0 + RELAXED_RTOL) * s.slot_s / s.uav_cycles_per_bit
+    return np.minimum(user_bits, cpu_cap_bits)
+
+
+def _cpu_cap_bits(s) -> float:
+    """Bits the UAV's CPU credits in a slot at most, F_S^max delta / C_S (eq. (Lkoff))."""
+    return s.max_uav_cpu_hz * (1.0 + RELAXED_RTOL) * s.slot_s / s.uav_cycles_per_bit
+
+
+def _local_bits_per_slot(s) -> float:
+    """Bits a user computes locally in a slot at most, at F_max (eq. (L_local))."""
+    return float(
+        local_bits(s.max_user_cpu_hz * (1.0 + RELAXED_RTOL), s.slot_s, s.user_cycles_per_bit)
+    )
+
+
+def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
+    k = s.num_users
+    grid = _grid(s, cell_m, layer_m, serving_max, 1 << k, MAX_TABLE_ENTRIES)
+    # A2-A4: ceilings per cell.
+    eve = _eve(s, scheme)
+    snr_at_uav = _uav_snr(s, grid.low, grid.high, grid.rim, eve)
+    cpu_cap_bits = _cpu_cap_bits(s)
+    user_bits = _secrecy_bits(s, snr_at_uav, eve, cpu_cap_bits)
     if scheme == "noma":
-        subset_bits = vertex_sum_ceiling_bits(snr_at_uav, rate_at_eve, s.bandwidth_hz, s.slot_s)
+        subset_bits = vertex_sum_ceiling_bits(snr_at_uav, eve.rate_bps, s.bandwidth_hz, s.slot_s)
     else:
+        # Capped before the sum (the same numbers, as a set's f(T) is capped anyway), so that
+        # an infinite ceiling never meets a 0 of the masks.
         subset_bits = user_bits @ _subset_masks(k).T.astype(float)
     subset_bits = np.minimum(subset_bits * (1.0 + CEILING_RTOL), cpu_cap_bits)
-    user_bits = np.minimum(user_bits, cpu_cap_bits)
 
-    reach_kept = reach[keep].astype(np.int64)
+    reach_kept = grid.reach
     order = np.argsort(reach_kept, kind="stable")
     reach_kept = reach_kept[order]
     full_slot = int(reach_kept[-1]) if reach_kept.size else 0
@@ -518,15 +830,13 @@ def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
         reachable_upto=upto,
         full_slot=full_slot,
         serving_max=serving_max,
-        local_bits=float(
-            local_bits(s.max_user_cpu_hz * (1.0 + RELAXED_RTOL), s.slot_s, s.user_cycles_per_bit)
-        ),
-        cells=int(keep.sum()),
-        cell_m=float(cell_m),
-        snr_per_w=(snr_at_uav / power_w)[order],
-        eve_sinr_per_w=sinr_at_eve / power_w * (1.0 - CEILING_RTOL),
-        power_w=float(power_w[0]),
-        share=share,
+        local_bits=_local_bits_per_slot(s),
+        cells=int(reach_kept.size),
+        cell_m=grid.cell_m,
+        snr_per_w=(snr_at_uav / eve.power_w)[order],
+        eve_sinr_per_w=eve.sinr_per_w,
+        power_w=float(eve.power_w[0]),
+        share=eve.share,
         scenario=s,
     )
 
@@ -564,7 +874,14 @@ def _makespan_slots(tables: _Tables, weights, members, need_bits: float) -> int:
         return 1
     ramp, steady = _slot_capacity(tables, weights, members)
     local = tables.local_bits * float(weights[list(members)].sum())
-    horizon = tables.serving_max
+    return _slots_needed(ramp, steady, local, need, tables.serving_max)
+
+
+def _slots_needed(ramp, steady, local, need, horizon) -> int:
+    """The least n (at least 1) with sum_{m<n} h_m >= need, for h_m = ramp[m] in the first
+    slots, `steady` from then on up to slot `horizon` (A5) and `local` after it (A6, A8)."""
+    if need <= 0.0:
+        return 1
     ramp = ramp[: int(min(ramp.size, horizon))]
     done = np.cumsum(ramp)
     target = need * (1.0 - 1e-12)
@@ -813,7 +1130,13 @@ def _sum_rate_profit(tables: _Tables, weights, order, prefix_bits, cells, energy
     stationary = np.where(np.isfinite(stationary), stationary, ends)
     x = np.clip(stationary, starts, ends)  # (m, n) candidates, one per piece
     value = np.minimum(ends[:, None, :], x[:, :, None]) @ steps  # (m, n)
-    power_w = np.expm1(x / per_bit * math.log(2.0)) / a_max[:, None]
+    # a_max = 0 (only users with no secure rate) leaves X = 0 and needs no power.
+    power_w = np.divide(
+        np.expm1(x / per_bit * math.log(2.0)),
+        a_max[:, None],
+        out=np.zeros_like(x),
+        where=a_max[:, None] > 0.0,
+    )
     value = value - energy_cost_per_j * transmit_energy_j(power_w, s.slot_s)
     return np.maximum(value.max(axis=1), 0.0)
 

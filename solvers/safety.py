@@ -13,10 +13,15 @@ In order:
 1. **Bounds**: powers into [0, P_max] and frequencies into [0, F_max]; a user with no data left
    is idle (rule 1), so its power and frequency are set to zero.
 2. **Trajectory** (`safe_next_position`): the step is shortened to V_max delta_t (eq:1a) and the
-   end kept in the flight box (eq:1d); an end closer than d_min to the eavesdropper's disk
-   (eq:1b) is pushed out along the disk's normal to the nearest allowed point, or, where that
-   point is out of reach or out of the box, the step is shortened to the farthest allowed point
-   on it (q_S(n) itself is allowed, so one exists).
+   end kept in the flight box (eq:1d); a step whose straight flight comes closer than d_min to
+   the eavesdropper's disk anywhere along it (eq:1b) has its end pushed out along the disk's
+   normal to d_min; where the flight there still dips below d_min (a chord past the keep-out
+   region's rounded edge, or through it), the nearer of two allowed ends is taken: the nearest
+   point farther out on that normal whose flight clears, and the end projected onto the
+   half-space beyond the tangent plane at q_S(n)'s own nearest point (so a UAV on the boundary
+   slides along it rather than stopping); where neither is in reach and in the box, the step is
+   shortened to the farthest allowed point on it (every part of a clear flight is clear, and
+   q_S(n) itself is allowed, so one exists).
 3. **Secrecy** (`secure_powers`, eq. (ratesec)): the transmitting user furthest below R_min^sec
    is raised to the least power that makes it secure (closed form,
    `model.rates.least_secure_power_w`) if that power is within P_max and no other secure
@@ -24,6 +29,11 @@ In order:
    transmission is secure.
 4. **UAV CPU** (eq. (Lkoff)): while the credited bits need more than F_S^max, the smallest
    contributor is silenced and step 3 runs again.
+
+A user the eavesdropper can sit on (z_E = 0 and the user in its disk: an unbounded worst-case
+gain, `model.rates.EveChannels`) is silenced in step 3 before anything else: no power makes it
+secure, and even with R_min^sec = 0 its secrecy rate is 0 at every power, so it could only
+spend energy and interfere.
 
 Why step 3 ends. A raise leaves every secure transmitter secure and makes one more secure, so
 the number of secure transmitters grows by one; a silencing removes a transmitter for good
@@ -51,7 +61,7 @@ from model.computing import (
     uav_cpu_hz,
 )
 from model.cost import average_cost
-from model.geometry import distance_to_disk_m, speed_mps
+from model.geometry import segment_distance_to_disk_m, speed_mps
 from model.rates import least_secure_power_w, sic_decoded_after
 from model.transition import (
     Layout,
@@ -79,8 +89,9 @@ __all__ = [
     "shield_decision",
 ]
 
-# Points tried along a step when it has to be shortened (step 2): the farthest allowed one is
-# kept, so the step loses at most 1/256 of its length to the grid.
+# Points tried along a step when it has to be shortened, and along the normal beyond d_min when
+# the pushed end's flight dips (step 2): the farthest allowed point of the step is kept, so it
+# loses at most 1/256 of its length to the grid, and the nearest allowed point of the normal.
 SHORTENING_POINTS = 257
 
 
@@ -100,15 +111,25 @@ def max_secrecy_passes(num_users: int) -> int:
     return num_users * (num_users + 1) + num_users + 1
 
 
-def _allowed(scenario, position_m, next_position_m) -> np.ndarray:
-    """Whether each end breaks neither the speed bound, the box nor collision avoidance, by the
-    model's own checks (with its tolerance)."""
+def _clears(scenario, position_m, next_position_m) -> np.ndarray:
+    """Whether each flight from `position_m` to `next_position_m` keeps d_min from the
+    eavesdropper's disk along its whole length, by the model's own check (with its tolerance)."""
     s = scenario
-    gap = distance_to_disk_m(next_position_m, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+    gap = segment_distance_to_disk_m(
+        position_m, next_position_m, s.eve_centre, s.eve_radius_m, s.eve_altitude_m,
+        exact_below_m=s.min_eve_distance_m,
+    )  # fmt: skip
+    return excess_over(-gap, -s.min_eve_distance_m) == 0.0
+
+
+def _allowed(scenario, position_m, next_position_m) -> np.ndarray:
+    """Whether each step breaks neither the speed bound, the box (at its end) nor collision
+    avoidance (along it), by the model's own checks (with its tolerance)."""
+    s = scenario
     z = next_position_m[..., 2]
     xy = next_position_m[..., :2]
     return (
-        (excess_over(-gap, -s.min_eve_distance_m) == 0.0)
+        _clears(s, position_m, next_position_m)
         & (excess_over(speed_mps(position_m, next_position_m, s.slot_s), s.max_speed_mps) == 0.0)
         & (z >= s.min_altitude_m)
         & (z <= s.max_altitude_m)
@@ -137,29 +158,86 @@ def _allowed_end(scenario, here, proposed) -> np.ndarray:
     high = np.array([s.area_m[0], s.area_m[1], s.max_altitude_m])
     # Into the box: q_S(n) is in it, so this never lengthens the step, and speed and box hold.
     end = np.minimum(np.maximum(end, low), high)
-    gap = distance_to_disk_m(end, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
-    if excess_over(-gap, -s.min_eve_distance_m) == 0.0:
+    if _clears(s, here, end):
         return end
-    # Pushed out along the normal from the disk's nearest point (up where the end is on it).
-    centre = s.eve_centre
-    offset = end[:2] - centre
-    radial = float(np.sqrt(offset @ offset))
-    nearest = np.empty(3)
-    nearest[:2] = (
-        centre + offset * (s.eve_radius_m / radial) if radial > s.eve_radius_m else end[:2]
-    )
-    nearest[2] = s.eve_altitude_m
-    normal = end - nearest
-    norm = float(np.sqrt(normal @ normal))
-    normal = normal / norm if norm > 0.0 else np.array([0.0, 0.0, 1.0])
-    pushed = nearest + s.min_eve_distance_m * normal
-    if _allowed(s, here, pushed):
-        return pushed
-    # Shortened: the farthest allowed point of the step (t = 0, q_S(n), is allowed).
+    # An end closer than d_min is pushed out along the normal from the disk's nearest point to
+    # d_min: the nearest point at that distance, so the nearest allowed end if its flight clears.
+    nearest, normal = _nearest_and_normal(s, end)
+    out_m = max(s.min_eve_distance_m, float(np.sqrt((end - nearest) @ (end - nearest))))
+    if out_m == s.min_eve_distance_m:
+        pushed = nearest + s.min_eve_distance_m * normal
+        if _allowed(s, here, pushed):
+            return pushed
+    # The flight dips below d_min on the way (a chord past the keep-out region's rounded edge,
+    # or through it): of the two allowed ends sought, the one nearer the step's end is kept.
+    found = (_across_tangent(s, here, end), _farther_out(s, here, nearest, normal, out_m))
+    allowed_ends = [c for c in found if c is not None]
+    if allowed_ends:
+        return min(allowed_ends, key=lambda c: float((c - end) @ (c - end)))
+    # Shortened: the farthest allowed point of the step. Every part of a clear flight is clear,
+    # so the allowed points form a prefix of the step, and t = 0 (q_S(n), allowed) is in it.
     t = np.linspace(0.0, 1.0, SHORTENING_POINTS)[:, None]
     candidates = here + t * (end - here)
     allowed = np.flatnonzero(_allowed(s, here, candidates))
     return candidates[allowed[-1] if allowed.size else 0]
+
+
+def _nearest_and_normal(scenario, point_m) -> tuple[np.ndarray, np.ndarray]:
+    """The disk's point nearest `point_m` (3,) and the unit normal from it to the point (up
+    where the point is on the disk). [m, 1]"""
+    s = scenario
+    centre = s.eve_centre
+    offset = point_m[:2] - centre
+    radial = float(np.sqrt(offset @ offset))
+    nearest = np.empty(3)
+    nearest[:2] = (
+        centre + offset * (s.eve_radius_m / radial) if radial > s.eve_radius_m else point_m[:2]
+    )
+    nearest[2] = s.eve_altitude_m
+    normal = point_m - nearest
+    norm = float(np.sqrt(normal @ normal))
+    return nearest, (normal / norm if norm > 0.0 else np.array([0.0, 0.0, 1.0]))
+
+
+def _across_tangent(scenario, here, end):
+    """`end` projected onto the half-space g . (q - y) >= d_min of q_S(n)'s own nearest disk
+    point y and normal g, if that end is allowed, else None.
+
+    q_S(n) lies in that half-space (its distance is g . (q_S(n) - y) >= d_min) and the keep-out
+    region does not meet it, so the whole flight clears; the projection onto a convex set holding
+    q_S(n) is no farther from it than `end`, so it is in reach. Where q_S(n) is on the keep-out
+    region's boundary this is the tangent plane there, and the projection is the nearest end
+    whose flight clears: the UAV slides along the boundary instead of stopping on it.
+    """
+    s = scenario
+    nearest, normal = _nearest_and_normal(s, here)
+    short = s.min_eve_distance_m - float(normal @ (end - nearest))
+    across = end + max(short, 0.0) * normal
+    return across if _allowed(s, here, across) else None
+
+
+def _farther_out(scenario, here, nearest, normal, out_m: float):
+    """The first allowed point beyond `out_m` on the ray `nearest` + r `normal` (r up to the
+    reach V_max delta_t from q_S(n)), on a grid of `SHORTENING_POINTS`, or None.
+
+    Seen from q_S(n), the points whose flight meets the (convex) keep-out region form a convex
+    shadow, and the ray starts on the disk, inside it: the ray's clear points lie beyond one
+    distance, as do (within reach, in the box) its allowed ones, so the first allowed point of
+    the grid is the nearest one.
+    """
+    s = scenario
+    longest = s.max_speed_mps * s.slot_s
+    b = float(normal @ (nearest - here))
+    c = float((nearest - here) @ (nearest - here)) - longest * longest
+    if b * b < c:
+        return None
+    reach = -b + np.sqrt(b * b - c)  # |nearest + r normal - q_S(n)| <= V_max delta_t
+    if not reach > out_m:
+        return None
+    r = np.linspace(out_m, reach, SHORTENING_POINTS)[1:, None]
+    farther = nearest + r * normal
+    allowed = np.flatnonzero(_allowed(s, here, farther))
+    return farther[allowed[0]] if allowed.size else None
 
 
 def secure_powers(
@@ -183,6 +261,8 @@ def secure_powers(
     # [l, k]: k is decoded after l at S, so k's power interferes with l's signal.
     interferes = sic_decoded_after(gain_to_uav) if scheme == "noma" else None
     power = np.array(tx_power_w, dtype=float)
+    # Users E can sit on first (module docstring): silencings, within the pass bound.
+    power[np.isposinf(layout_.eve.user_gain_ub)] = 0.0
     rates = None  # the rates at `power`, where a pass has them already
     for _ in range(max_secrecy_passes(s.num_users)):
         if rates is None:

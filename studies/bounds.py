@@ -3,7 +3,9 @@
 `solvers.bound.lower_bound` holds for every feasible plan of a scenario and scheme, so a
 feasible run's ``gap_to_bound = cost / lower_bound - 1`` says how far it can be from the best
 possible plan, at most. A scheme-less plan (all-local) is judged against the lower of the two
-schemes' bounds: no plan in either scheme beats it.
+schemes' bounds: no plan in either scheme beats it. The bound is `lower_bound`'s default
+method: the exact argument up to `solvers.bound.EXACT_MAX_USERS` users (every study's K today),
+the relaxed one beyond, so a cell of any accepted K gets a bound.
 """
 
 from __future__ import annotations

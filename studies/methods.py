@@ -281,7 +281,13 @@ def _heuristic(name: str) -> MethodFunction:
         import solvers.baselines
 
         start = time.perf_counter()
-        plan = getattr(solvers.baselines, name)(scenario, scheme)
+        try:
+            plan = getattr(solvers.baselines, name)(scenario, scheme)
+        except solvers.baselines.InfeasiblePlanError as error:
+            # The plan it built, infeasible: the row reports how far the heuristic got (its
+            # violations and data left, feasible = False), as for any method's infeasible plan;
+            # a heuristic that built none raises NoFeasiblePlanError, a no-plan row.
+            plan = error.plan
         return MethodRun(plan, time.perf_counter() - start)
 
     return run

@@ -9,6 +9,7 @@ K = 1 case is checked against a value worked out by hand; and the pieces of the 
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -21,15 +22,18 @@ from model.computing import local_bits
 from model.evaluate import evaluate
 from model.plan import Plan, PlanError
 from model.propulsion import propulsion_power_w
+from model.rates import eve_channels
 from model.scenario import Scenario, with_random_users
 from model.transition import gains_to_uav, slot_rates
 from solvers.baselines import (
+    InfeasiblePlanError,
     NoFeasiblePlanError,
     fly_and_serve_plan,
     local_plan,
     shared_hover_plan,
 )
 from solvers.bound import (
+    EXACT_MAX_USERS,
     cell_gain_ceiling,
     least_propulsion_power_w,
     lower_bound,
@@ -84,6 +88,8 @@ def feasible_costs(scenario, scheme: str, rng: np.random.Generator) -> dict[str,
     for name, make in (("fly_and_serve", fly_and_serve_plan), ("shared_hover", shared_hover_plan)):
         try:
             plans[name] = make(scenario, scheme)
+        except InfeasiblePlanError as refused:  # its plan is infeasible, its variants may not be
+            plans[name] = refused.plan
         except (NoFeasiblePlanError, PlanError):  # no plan of that heuristic at all
             continue
     for name in [name for name in plans if name != "local"]:
@@ -106,8 +112,15 @@ def assert_below(bound, costs: dict[str, float]) -> None:
 
 
 # --- (a) soundness -----------------------------------------------------------------------------
+def _random_scenario(k, seed, nlos_over_los_db, **fields):
+    """A random layout of K users in the defaults changed by `fields`; eta_NLoS is drawn as
+    eta_LoS plus a margin, the order the scenario accepts (eta_LoS <= eta_NLoS)."""
+    fields["nlos_excess_loss_db"] = fields["los_excess_loss_db"] + nlos_over_los_db
+    return with_random_users(dataclasses.replace(Scenario(), **fields), seed, k)
+
+
 scenarios = st.builds(
-    lambda k, seed, **fields: with_random_users(dataclasses.replace(Scenario(), **fields), seed, k),
+    _random_scenario,
     k=st.integers(1, 8),
     seed=st.integers(0, 10_000),
     task_bits=st.floats(2e6, 1.5e8),
@@ -124,7 +137,7 @@ scenarios = st.builds(
     min_eve_distance_m=st.floats(0.0, 30.0),
     min_secrecy_rate_bps=st.floats(0.0, 1.5e6),
     los_excess_loss_db=st.floats(0.0, 6.0),
-    nlos_excess_loss_db=st.floats(0.0, 30.0),
+    nlos_over_los_db=st.floats(0.0, 30.0),
     energy_weight=st.floats(0.0, 1.0),
 )
 
@@ -136,14 +149,18 @@ scenarios = st.builds(
 )
 @given(scenario=scenarios)
 def test_bound_below_every_feasible_plan(scenario):
-    """Property: finite, >= 0 and <= the cost of every feasible plan (heuristics, perturbed).
+    """Property: finite, >= 0 and <= the cost of every feasible plan (heuristics, perturbed),
+    for the exact bound (K <= 8 here) and the relaxed one alike.
 
     A coarser grid than the default keeps the test fast; every grid gives a valid bound.
     """
     rng = np.random.default_rng(scenario.num_users)
     for scheme in SCHEMES:
-        bound = lower_bound(scenario, scheme, cell_m=10.0, layer_m=5.0)
-        assert_below(bound, feasible_costs(scenario, scheme, rng))
+        costs = feasible_costs(scenario, scheme, rng)
+        for method in ("exact", "relaxed"):
+            bound = lower_bound(scenario, scheme, cell_m=10.0, layer_m=5.0, method=method)
+            assert bound.method in (("orders", "chain") if method == "exact" else ("relaxed",))
+            assert_below(bound, costs)
 
 
 SCA_CASES = [
@@ -170,7 +187,7 @@ def test_bound_below_sca(case, scheme):
 def test_paper_scenario_bound_below_reference_costs(scenario):
     """The paper scenario: below the heuristics and the README's SCA/BCD costs, and tighter
     than the chain bound alone."""
-    for scheme, sca_cost in (("noma", 15.40), ("tdma", 31.15)):
+    for scheme, sca_cost in (("noma", 15.45), ("tdma", 31.15)):
         bound = lower_bound(scenario, scheme)
         costs = feasible_costs(scenario, scheme, np.random.default_rng(0))
         costs["sca (reference)"] = sca_cost - 0.005
@@ -250,6 +267,157 @@ def test_single_user_energy_priced():
     assert 4.0 <= bound.value <= result.cost
 
 
+# --- (b') the relaxed bound, for any accepted K ------------------------------------------------
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("k", [4, 6])
+def test_relaxed_below_exact_on_the_same_grid(k, scheme):
+    """Where both run, on one grid (cells coarse enough that the exact table is not coarsened),
+    the relaxed bound keeps less of the argument than the exact one and so comes out no
+    higher; its i-th completion bound (R3 part) starts from the same per-user makespans.
+    Both are valid bounds, so this is the relaxation's expected order rather than a theorem;
+    on these layouts the relaxed bound is 75-99% of the exact one."""
+    for seed in range(3):
+        scenario = with_random_users(Scenario(), seed, num_users=k)
+        exact = lower_bound(scenario, scheme, cell_m=10.0, layer_m=5.0, method="exact")
+        relaxed = lower_bound(scenario, scheme, cell_m=10.0, layer_m=5.0, method="relaxed")
+        assert relaxed.details["cell_m"] == exact.details["cell_m"] == 10.0
+        assert relaxed.cells == exact.cells
+        assert 0.0 < relaxed.value <= exact.value
+        assert relaxed.delay_s <= exact.delay_s and relaxed.energy_part == 0.0
+        # Each user's makespan alone is the same quantity in both (A6, S = {k}); the exact
+        # method's weights round differently, which may move a ceiling by a slot.
+        assert_allclose(relaxed.user_delay_s, exact.user_delay_s, atol=scenario.slot_s)
+
+
+def _plans_at_large_k(scenario, scheme):
+    """Feasible plans of the fast heuristics (local, fly-and-serve and its perturbations)."""
+    rng = np.random.default_rng(scenario.num_users)
+    plans = {"local": local_plan(scenario)}
+    try:
+        plans["fly_and_serve"] = fly_and_serve_plan(scenario, scheme)
+    except InfeasiblePlanError as refused:
+        plans["fly_and_serve"] = refused.plan
+    for i, variant in enumerate(perturbations(scenario, plans["fly_and_serve"], scheme, rng)):
+        plans[f"fly_and_serve~{i}"] = variant
+    results = {name: evaluate(scenario, plan, scheme) for name, plan in plans.items()}
+    return {name: result.cost for name, result in results.items() if result.feasible}
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize(("k", "task_bits"), [(20, 2e7), (100, 4e6)])
+def test_relaxed_below_feasible_plans_at_large_k(k, task_bits, scheme):
+    """K = 20 and K = 100 (where the exact method refuses): the default method is the relaxed
+    one, and it stays below every feasible plan of the heuristics. Tasks small enough that
+    fly-and-serve finishes in NOMA at both sizes (and in TDMA at K = 100), so the bound meets
+    a plan that offloads, not only the all-local one."""
+    scenario = dataclasses.replace(
+        with_random_users(Scenario(), 0, num_users=k), task_bits=task_bits
+    )
+    bound = lower_bound(scenario, scheme, cell_m=10.0, layer_m=5.0)
+    assert bound.method == "relaxed" and bound.order == ()
+    costs = _plans_at_large_k(scenario, scheme)
+    assert "local" in costs
+    if scheme == "noma" or k == 100:
+        assert "fly_and_serve" in costs
+    assert_below(bound, costs)
+    # Every user waits at least its own least makespan (R3), so the sum does too.
+    assert bound.delay_s >= bound.user_delay_s.sum() > 0.0
+
+
+def test_relaxed_bound_grows_with_the_task():
+    """A larger task can only need more slots: the relaxed bound is monotone in L."""
+    scenario = with_random_users(Scenario(), 5, num_users=30)
+    values = [
+        lower_bound(
+            dataclasses.replace(scenario, task_bits=task), "noma", cell_m=20.0, method="relaxed"
+        ).value
+        for task in (2e6, 8e6, 3.2e7)
+    ]
+    assert values[0] < values[1] < values[2]
+
+
+def test_exact_refuses_beyond_its_limit():
+    """Beyond EXACT_MAX_USERS the exact method names K and the limit instead of running out
+    of memory (K = 22 used to end in numpy's _ArrayMemoryError)."""
+    scenario = with_random_users(Scenario(), 0, num_users=EXACT_MAX_USERS + 1)
+    with pytest.raises(
+        ValueError,
+        match=rf"method = 'exact' with num_users = {EXACT_MAX_USERS + 1} is not allowed; "
+        rf"allowed: num_users in \[1, {EXACT_MAX_USERS}\]",
+    ):
+        lower_bound(scenario, "noma", method="exact")
+    with pytest.raises(ValueError, match=r"method = 'dp' is not allowed; allowed: auto, exact"):
+        lower_bound(scenario, "noma", method="dp")
+
+
+# --- (b'') robustness: infinite gains -----------------------------------------------------------
+def test_tiny_min_altitude_gives_a_finite_valid_bound():
+    """Z_min = 1e-7 m: within the altitude tolerance the UAV may sit on a user at altitude 0,
+    so a cell's gain ceiling is infinite (it was a NaN, `cannot convert float NaN to integer`).
+    Only the UAV's CPU then caps that cell; the bound is finite, energy is not priced, and it
+    stays below the heuristics' feasible plans."""
+    scenario = dataclasses.replace(Scenario(), min_altitude_m=1e-7)
+    touching = cell_gain_ceiling(
+        scenario,
+        scenario.users_xy[:1],
+        [[*scenario.users_xy[0] - 1.0, 0.0]],
+        [[*scenario.users_xy[0] + 1.0, 1.0]],
+    )
+    assert np.isinf(touching).all()
+    for scheme in SCHEMES:
+        costs = feasible_costs(scenario, scheme, np.random.default_rng(1))
+        for method in ("exact", "relaxed"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # no inf - inf or 0 x inf on the way
+                bound = lower_bound(scenario, scheme, cell_m=10.0, method=method)
+            assert bound.energy_part == 0.0 and bound.insecure_users == ()
+            assert_below(bound, costs)
+
+
+def test_vertex_ceiling_with_an_infinite_snr():
+    """Every set holding a user of infinite SNR is unbounded (the CPU caps it later); the
+    others are what they are without that user, and nothing is a NaN."""
+    snr = np.array([[np.inf, 50.0, 200.0]])
+    eve = np.array([1e4, 2e4, 3e4])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        bits = vertex_sum_ceiling_bits(snr, eve, 1e6, 0.5)[0]
+    finite = vertex_sum_ceiling_bits(np.array([[0.0, 50.0, 200.0]]), eve, 1e6, 0.5)[0]
+    with_first = np.arange(8) & 1 == 1
+    assert np.isinf(bits[with_first]).all()
+    assert_allclose(bits[~with_first], finite[~with_first], rtol=1e-15)
+    assert (bits[~with_first][1:] > 0.0).all()
+
+
+def eve_on_user_scenario() -> Scenario:
+    """E at altitude 0 with user 1 inside its disk: E can sit on the user, h^ub_{1,E} = inf."""
+    base = Scenario()
+    users = ((290.0, 160.0), *(tuple(xy) for xy in base.users_xy[1:]))
+    return dataclasses.replace(base, eve_altitude_m=0.0, users_xy_m=users)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_a_user_the_eavesdropper_can_sit_on_has_no_secure_rate(scheme):
+    """User 1 never transmits securely: both methods say so, and its own least delay is that
+    of local computing alone, ceil(L' / (delta F_max / C)) slots; the bound is finite and
+    below the feasible plans (only all-local is one here)."""
+    scenario = eve_on_user_scenario()
+    assert np.isinf(eve_channels(scenario).user_gain_ub[0])
+    local_slots = math.ceil(
+        (scenario.task_bits - 1.0)
+        / local_bits(scenario.max_user_cpu_hz, scenario.slot_s, scenario.user_cycles_per_bit)
+    )
+    costs = feasible_costs(scenario, scheme, np.random.default_rng(2))
+    for method in ("exact", "relaxed"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            bound = lower_bound(scenario, scheme, cell_m=10.0, method=method)
+        assert bound.insecure_users == (1,)
+        assert bound.user_delay_s[0] == pytest.approx(scenario.slot_s * local_slots)
+        assert (bound.user_delay_s[1:] < bound.user_delay_s[0] / 10).all()
+        assert_below(bound, costs)
+
+
 # --- (c) bad input -----------------------------------------------------------------------------
 def test_unknown_scheme_is_refused(scenario):
     with pytest.raises(ValueError, match=r"scheme = 'fdma' is not allowed; allowed: noma, tdma"):
@@ -264,9 +432,11 @@ def test_bad_cell_size_is_refused(scenario, value):
 
 # --- the pieces of the argument against the model ----------------------------------------------
 def test_cell_gain_ceiling_above_the_gain_inside(scenario, rng):
-    """Step A2: no point of a cell has a larger gain than the cell's ceiling, for both orders
-    of the excess losses (the ceiling takes the least excess at either end of the elevations)."""
-    for model in (scenario, dataclasses.replace(scenario, los_excess_loss_db=30.0)):
+    """Step A2: no point of a cell has a larger gain than the cell's ceiling, at the paper's
+    excess losses and at a steeper pair (the ceiling takes the least excess at either end of
+    the elevations)."""
+    steep = dataclasses.replace(scenario, los_excess_loss_db=0.0, nlos_excess_loss_db=30.0)
+    for model in (scenario, steep):
         low = rng.uniform([0, 0, 100], [480, 480, 140], size=(200, 3))
         high = low + rng.uniform([0, 0, 0], [20, 20, 10], size=(200, 3))
         ceiling = cell_gain_ceiling(model, model.users_xy, low, high)

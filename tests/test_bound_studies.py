@@ -1,13 +1,15 @@
 """The lower bound where users meet it: `uavmec bound`, and the gap columns of the studies."""
 
+import dataclasses
 import json
+import math
 
 import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from model.scenario import Scenario
+from model.scenario import Scenario, with_random_users
 from model.scenario_file import save_scenario
 from solvers.bound import lower_bound
 from studies.bounds import with_lower_bounds
@@ -95,3 +97,41 @@ def test_cli_bound_prints_the_bound_and_its_parts(tmp_path):
     assert "delay part" in text.output and "rests on" in text.output
     bad = runner.invoke(main, ["bound", "--scheme", "fdma"])
     assert bad.exit_code != 0 and "fdma" in bad.output
+
+
+def test_cli_bound_at_large_k_and_where_the_exact_method_refuses(run, tmp_path):
+    """K = 22 ended in numpy's _ArrayMemoryError: now the default (auto) method is the relaxed
+    one and exits cleanly; --method exact names K and its limit, exit 1, no traceback."""
+    path = tmp_path / "k22.toml"
+    save_scenario(with_random_users(Scenario(), 0, num_users=22), path)
+    printed = json.loads(run("bound", "--scenario", path, "--json").output)
+    assert printed["method"] == "relaxed" and printed["order"] == []
+    assert printed["lower_bound"] > 0.0 and printed["energy_part"] == 0.0
+    text = run("bound", "--scenario", path, "--scheme", "tdma").output
+    assert "argument     relaxed, completion order none" in text
+    refused = CliRunner().invoke(main, ["bound", "--scenario", str(path), "--method", "exact"])
+    assert refused.exit_code == 1 and refused.exception is not None
+    assert "num_users = 22 is not allowed; allowed: num_users in [1, 10]" in refused.output
+    assert "Traceback" not in refused.output
+
+
+@pytest.mark.parametrize(
+    ("fields", "insecure"),
+    [
+        ({"min_altitude_m": 1e-7}, ()),  # was `ValueError: cannot convert float NaN to integer`
+        ({"eve_altitude_m": 0.0, "users_xy_m": ((290.0, 160.0), (60.0, 260.0))}, (1,)),
+    ],
+)
+def test_cli_bound_with_infinite_gains(run, tmp_path, fields, insecure):
+    """A cell touching a user at altitude 0 (tiny Z_min) and a user the eavesdropper can sit
+    on: a finite bound, exit 0; the insecure user is named."""
+    base = Scenario(num_users=2, users_xy_m=((10.0, 250.0), (60.0, 260.0)))
+    path = tmp_path / "edge.toml"
+    save_scenario(dataclasses.replace(base, **fields), path)
+    printed = json.loads(run("bound", "--scenario", path, "--json").output)
+    assert math.isfinite(printed["lower_bound"]) and printed["lower_bound"] > 0.0
+    assert printed["insecure_users"] == list(insecure)
+    text = run("bound", "--scenario", path).output
+    assert ("no secure rate" in text) == bool(insecure)
+    if insecure:
+        assert text.rstrip().splitlines()[5].endswith("users 1")

@@ -22,7 +22,12 @@ from model.evaluate import evaluate
 from model.plan import Plan
 from model.scenario import Scenario, with_random_users
 from model.scenario_file import load_scenario, save_scenario
-from solvers.baselines import fly_and_serve_plan, local_plan, shared_hover_plan
+from solvers.baselines import (
+    InfeasiblePlanError,
+    fly_and_serve_plan,
+    local_plan,
+    shared_hover_plan,
+)
 from solvers.bound import lower_bound
 from studies.methods import METHODS
 from uavmec.cli import main
@@ -102,7 +107,9 @@ def study_files(out: Path, name: str, scenario: Scenario) -> pd.DataFrame:
 
 
 # --- baselines ----------------------------------------------------------------------------------
-@pytest.mark.parametrize("layout", ["paper", "random-3"])
+# Random layout 4: every heuristic feasible in both schemes (on layouts 0 and 3 fly-and-serve with
+# TDMA runs out of UAV energy, which `test_baseline_refuses_an_infeasible_plan` covers).
+@pytest.mark.parametrize("layout", ["paper", "random-4"])
 @pytest.mark.parametrize(
     ("verb", "scheme"),
     [
@@ -114,7 +121,7 @@ def study_files(out: Path, name: str, scenario: Scenario) -> pd.DataFrame:
     ],
 )
 def test_baseline_writes_the_heuristics_plan(run, tmp_path, verb, scheme, layout):
-    scenario = Scenario() if layout == "paper" else with_random_users(Scenario(), 3)
+    scenario = Scenario() if layout == "paper" else with_random_users(Scenario(), 4)
     options = [] if layout == "paper" else ["--scenario", tmp_path / "s.toml"]
     if options:
         save_scenario(scenario, options[1])
@@ -158,6 +165,32 @@ def test_baseline_refusals_name_what_is_wrong(run, tmp_path, scenario):
         "baseline", "fly-and-serve", "--scenario", tmp_path / "close.toml", "-o", plan_file
     )
     assert result.exit_code == 1 and "user 5: hovering above it at 110.0 m" in result.output
+    assert not plan_file.exists()
+
+
+def test_baseline_refuses_an_infeasible_plan(run, tmp_path):
+    """Fly-and-serve with TDMA on random layout 0 leaves data when the UAV's energy runs out:
+    the verb names the heuristic, the scheme and what breaks, exits 1 and writes nothing."""
+    scenario = with_random_users(Scenario(), 0)
+    save_scenario(scenario, tmp_path / "s.toml")
+    plan_file = tmp_path / "plan.csv"
+    result = run(
+        "baseline", "fly-and-serve", "--scenario", tmp_path / "s.toml", "--scheme", "tdma",
+        "-o", plan_file,
+    )  # fmt: skip
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    message = result.output.removeprefix("Error: ")
+    assert message.startswith("fly-and-serve (scheme tdma) found no feasible plan: its plan of ")
+    with pytest.raises(InfeasiblePlanError) as refused:
+        fly_and_serve_plan(scenario, "tdma")
+    assert message == f"{refused.value}\n"  # the library's message, whole
+    judged = refused.value.evaluation
+    energy = judged.violations["uav_energy"].slots
+    assert energy > 0 and f"uav_energy broken in {energy} slot(s)" in message
+    left = np.flatnonzero(judged.user_unfinished_bits > 0.0)
+    assert left.size > 0
+    for user in left:
+        assert f"user {user + 1} with {judged.user_unfinished_bits[user]:.4g} bit" in message
     assert not plan_file.exists()
 
 

@@ -124,3 +124,24 @@ def test_no_module_restates_the_list_of_constraints():
                 if len(strings & names) >= 3:
                     restated.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert restated == []
+
+
+def test_collision_is_judged_along_the_whole_flight_of_a_slot():
+    # The case: with slot_s = 6 one step of 106 m crosses E's disk at its altitude,
+    # both ends 28 m from it. Judged at the ends it was feasible; along the flight it touches
+    # the disk, d_min short. The next slot hovers at the end, which is clear.
+    s = Scenario(slot_s=6.0, uav_start_m=(290.0 - 25.0 - 28.0, 150.0, 100.0))
+    end = np.array([290.0 + 25.0 + 28.0, 150.0, 100.0])
+    plan = Plan(
+        np.array([s.uav_start, end, end]),
+        np.zeros((2, s.num_users)),
+        np.full((2, s.num_users), s.max_user_cpu_hz),
+    )
+    judged = evaluate(s, plan)
+    assert judged.violations["collision"] == ConstraintReport(1, s.min_eve_distance_m, "m")
+    assert judged.trace.flows.violations.collision.tolist() == [s.min_eve_distance_m, 0.0]
+    # Beside the disk, 30 m from its rim at the closest, the same flight is clear.
+    beside = np.array([0.0, 55.0, 0.0])
+    clear = Plan(plan.positions_m + beside, plan.tx_power_w, plan.cpu_hz)
+    moved = Scenario(slot_s=6.0, uav_start_m=tuple(s.uav_start + beside))
+    assert evaluate(moved, clear).violations["collision"].slots == 0

@@ -132,27 +132,76 @@ def test_replaying_the_executed_action_plays_the_same_slot(scenario):
         second._state = first._state  # carry on from exactly the same state
 
 
-@pytest.mark.parametrize("case", ["noma_0", "tdma_0", "noma_3", "tdma_5"])
-def test_unshielded_is_the_environment_before_the_layer_bit_for_bit(case):
-    # The trace was recorded by tests/data/record_unshielded_trace.py from the environment as it
-    # was before the safety layer existed (commit 5090d05).
+# The trace was recorded on another machine, and numpy's and libm's exp, log and pow round the
+# last bit differently from one CPU's kernels to another's (AVX-512, AVX2 with FMA, SSE2): the
+# replay meets it to a tolerance, and two replays on one machine meet each other to the bit. The
+# environment is float64 physics that does not amplify over an episode: across three kernel sets
+# the worst drift from the trace was 4.4e-15 relative on an info term and 5.5e-14 on a reward (a
+# sum of terms that partly cancel), so 1e-12 leaves a margin of 20 or more.
+PHYSICS_RTOL = 1e-12
+# Observations are float32 in [0, 1]: a float64 drift of 1e-14 moves one only where it rounds to
+# the neighbouring float32, by one unit in the last place, at most float32's eps at the top.
+OBSERVATION_ATOL = float(np.finfo(np.float32).eps)
+# Counts and flags (the slot, clipped_*, violates_*) are decisions, compared exactly: a drift of
+# 1e-14 changes one only on a threshold, and none changed in the three kernel sets.
+COUNT_KEYS = ("slot", "clipped_", "violates_")
+REPLAYED = ("observations", "rewards", "info_keys", "infos", "ended")
+
+
+def _replay(case):
+    """The unshielded environment replaying the trace's actions of `case`, as the trace's arrays:
+    observations, rewards, info keys, infos (one row per step, one column per key) and how the
+    episode ended."""
     trace = np.load(TRACE)
     scheme, layout_seed = case.split("_")
     layout_seed = int(layout_seed)
     scenario = Scenario() if layout_seed == 0 else with_random_users(Scenario(), layout_seed)
     env = UavMecEnv(scenario, scheme, max_slots=300, shield="none")
     observation, _ = env.reset(seed=layout_seed)
-    assert np.array_equal(observation, trace[f"{case}_observations"][0])
-    keys = list(trace[f"{case}_info_keys"])
-    actions = trace[f"{case}_actions"]
-    for step, action in enumerate(actions):
+    observations, rewards, infos, keys = [observation], [], [], None
+    for action in trace[f"{case}_actions"]:
         observation, reward, terminated, truncated, info = env.step(action)
-        assert np.array_equal(observation, trace[f"{case}_observations"][step + 1]), step
-        assert reward == trace[f"{case}_rewards"][step], step
+        keys = sorted(info) if keys is None else keys
         assert sorted(info) == keys
-        assert [float(info[key]) for key in keys] == list(trace[f"{case}_infos"][step]), step
+        observations.append(observation)
+        rewards.append(reward)
+        infos.append([float(info[key]) for key in keys])
     ended = "terminated" if terminated else "truncated" if truncated else "running"
-    assert ended == str(trace[f"{case}_ended"])
+    return {
+        "observations": np.array(observations),
+        "rewards": np.array(rewards),
+        "info_keys": np.array(keys),
+        "infos": np.array(infos),
+        "ended": np.array(ended),
+    }
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("case", ["noma_0", "tdma_0", "noma_3", "tdma_5"])
+def test_unshielded_is_the_environment_before_the_layer(case):
+    # The trace was recorded by tests/data/record_unshielded_trace.py from the environment as it
+    # was before the safety layer existed (commit 5090d05).
+    recorded = np.load(TRACE)
+    trace = {name: recorded[f"{case}_{name}"] for name in REPLAYED}
+    replayed, again = _replay(case), _replay(case)
+    for name in REPLAYED:  # the same machine: to the bit
+        assert np.array_equal(again[name], replayed[name]), name
+    assert str(replayed["ended"]) == str(trace["ended"])
+    keys = list(trace["info_keys"])
+    assert list(replayed["info_keys"]) == keys
+    assert replayed["rewards"].shape == trace["rewards"].shape
+    np.testing.assert_allclose(
+        replayed["observations"], trace["observations"], rtol=0.0, atol=OBSERVATION_ATOL
+    )
+    counts = np.array([key.startswith(COUNT_KEYS) for key in keys])
+    assert np.array_equal(replayed["infos"][:, counts], trace["infos"][:, counts])
+    np.testing.assert_allclose(
+        replayed["infos"][:, ~counts], trace["infos"][:, ~counts], rtol=PHYSICS_RTOL, atol=0.0
+    )
+    # The reward is r_off - penalties - U_c: its rounding is relative to the size of its terms.
+    terms = np.abs(trace["infos"][:, ~counts]).sum(axis=1)
+    off = np.abs(replayed["rewards"] - trace["rewards"]) / terms
+    assert (off <= PHYSICS_RTOL).all(), f"step {off.argmax()}: {off.max():.2e} of its terms"
 
 
 def test_bad_shield_arguments_are_refused(scenario):

@@ -1,10 +1,13 @@
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 
 from model.geometry import (
     disk_distance_bounds_m,
     distance_to_disk_m,
     horizontal_distance_m,
+    segment_closest_point_m,
+    segment_distance_to_disk_m,
     speed_mps,
     spherical_step_m,
 )
@@ -60,3 +63,114 @@ def test_the_inverse_spherical_step_recovers_speed_and_angles():
         there = spherical_step_m(here, speed, polar, azimuth, 0.5)
         assert np.allclose(spherical_step_inverse(here, there, 0.5), (speed, polar, azimuth))
     assert spherical_step_inverse(here, here, 0.5)[0] == 0.0
+
+
+# --- collision along a segment ------------------------------------------------------------------
+DISK = ((290.0, 150.0), 25.0, 100.0)  # centre, radius r_E, altitude z_E of the paper's disk
+
+
+def _least_distance_by_golden_section(start, end, centre, radius, altitude, iterations=200):
+    """An independent reference: golden-section search of the (convex) distance along the
+    segment, 200 shrinkings by 0.618 (far below rounding), and the ends."""
+    ratio = (np.sqrt(5.0) - 1.0) / 2.0
+    low, high = np.zeros(start.shape[0]), np.ones(start.shape[0])
+
+    def at(t):
+        return distance_to_disk_m(start + t[:, None] * (end - start), centre, radius, altitude)
+
+    for _ in range(iterations):
+        left, right = high - ratio * (high - low), low + ratio * (high - low)
+        keep_left = at(left) <= at(right)
+        low, high = np.where(keep_left, low, left), np.where(keep_left, right, high)
+    ends = np.minimum(
+        distance_to_disk_m(start, centre, radius, altitude),
+        distance_to_disk_m(end, centre, radius, altitude),
+    )
+    return np.minimum(at(0.5 * (low + high)), ends)
+
+
+def _segments(rng, count):
+    """Random segments around the disk: general ones, horizontal, vertical, in the disk's plane,
+    and through the disk."""
+    start = rng.uniform([200.0, 60.0, 85.0], [380.0, 240.0, 150.0], (count, 3))
+    end = start + rng.normal(0.0, 40.0, (count, 3))
+    quarter = count // 5
+    end[:quarter, 2] = start[:quarter, 2]
+    end[quarter : 2 * quarter, :2] = start[quarter : 2 * quarter, :2]
+    start[2 * quarter : 3 * quarter, 2] = end[2 * quarter : 3 * quarter, 2] = 100.0
+    # Through the disk: from above to below one of its points.
+    through = slice(3 * quarter, 4 * quarter)
+    point = np.array([290.0, 150.0]) + rng.uniform(-17.0, 17.0, (quarter, 2))
+    start[through, :2], end[through, :2] = point - 10.0, point + 10.0
+    start[through, 2], end[through, 2] = 130.0, 70.0
+    return start, end
+
+
+@pytest.mark.parametrize("radius", [25.0, 0.0])
+def test_segment_distance_is_the_least_distance_along_the_segment(radius):
+    rng = np.random.default_rng(3)
+    start, end = _segments(rng, 2000)
+    centre, _, altitude = DISK
+    got = segment_distance_to_disk_m(start, end, centre, radius, altitude)
+    assert_allclose(
+        got, _least_distance_by_golden_section(start, end, centre, radius, altitude), atol=1e-9
+    )
+    # And never above any point of a dense sampling of the segment.
+    t = np.linspace(0.0, 1.0, 4001)[:, None, None]
+    dense = distance_to_disk_m(start + t * (end - start), centre, radius, altitude).min(axis=0)
+    assert (got <= dense + 1e-12).all()
+    if radius > 0.0:  # the segments through the disk touch it (their middles are 24 m or
+        # less from its centre, at its altitude)
+        assert (got[3 * 400 : 4 * 400] < 1e-9).all()
+
+
+def test_segment_distance_is_exact_at_the_ends():
+    rng = np.random.default_rng(4)
+    start, end = _segments(rng, 500)
+    # A segment of length 0 is its point, bit for bit.
+    assert np.array_equal(
+        segment_distance_to_disk_m(start, start, *DISK), distance_to_disk_m(start, *DISK)
+    )
+    # Where an end is nearest, the nearest point is that end itself.
+    nearest = segment_closest_point_m(start, end, *DISK)
+    at_an_end = (nearest == start).all(axis=1) | (nearest == end).all(axis=1)
+    ends = np.minimum(distance_to_disk_m(start, *DISK), distance_to_disk_m(end, *DISK))
+    got = segment_distance_to_disk_m(start, end, *DISK)
+    assert at_an_end.any() and (~at_an_end).any()
+    assert np.array_equal(got[at_an_end], ends[at_an_end])
+    assert (got[~at_an_end] <= ends[~at_an_end]).all()
+    # Broadcasting: one start against many ends, as the safety layer asks.
+    assert_allclose(
+        segment_distance_to_disk_m(start[0], end, *DISK),
+        segment_distance_to_disk_m(np.broadcast_to(start[0], end.shape), end, *DISK),
+    )
+
+
+def test_a_straight_flight_through_the_disk_between_two_far_ends_touches_it():
+    # The issue's case: with slot_s = 6 a step of up to 120 m crosses the disk at the
+    # eavesdropper's altitude while both ends are 28 m from it.
+    start = np.array([290.0 - 25.0 - 28.0, 150.0, 100.0])
+    end = np.array([290.0 + 25.0 + 28.0, 150.0, 100.0])
+    assert_allclose(distance_to_disk_m(np.stack([start, end]), *DISK), 28.0)
+    assert segment_distance_to_disk_m(start, end, *DISK) == 0.0
+    # Passing the rim 30 m to its side instead: the least distance is 30 m, at the middle.
+    beside = np.array([0.0, 25.0 + 30.0, 0.0])
+    assert_allclose(segment_distance_to_disk_m(start + beside, end + beside, *DISK), 30.0)
+    assert_allclose(
+        segment_closest_point_m(start + beside, end + beside, *DISK), [290.0, 205.0, 100.0]
+    )
+
+
+def test_a_threshold_keeps_the_distance_exact_below_it_and_a_bound_above():
+    rng = np.random.default_rng(5)
+    start, end = _segments(rng, 1000)
+    exact = segment_distance_to_disk_m(start, end, *DISK)
+    cut = segment_distance_to_disk_m(start, end, *DISK, exact_below_m=20.0)
+    below = exact < 20.0
+    assert below.any() and (~below).any()
+    assert np.array_equal(cut[below], exact[below])
+    assert (cut[~below] >= 20.0).all() and (cut[~below] <= exact[~below] + 1e-12).all()
+    # Whatever the threshold, a check against it gives the same answer as the exact distance.
+    for threshold in (5.0, 20.0, 60.0):
+        judged = segment_distance_to_disk_m(start, end, *DISK, exact_below_m=threshold)
+        assert np.array_equal(judged < threshold, exact < threshold)

@@ -27,7 +27,12 @@ from model.propulsion import (
     propulsion_power_w,
 )
 from model.scenario import with_random_users
-from solvers.baselines import fly_and_serve_plan, local_plan, shared_hover_plan
+from solvers.baselines import (
+    InfeasiblePlanError,
+    fly_and_serve_plan,
+    local_plan,
+    shared_hover_plan,
+)
 from solvers.bound import lower_bound
 from solvers.sca import SCASettings, optimize
 from solvers.sca.context import Context
@@ -37,6 +42,15 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 NUMBER = r"(-?\d+(?:\.\d+)?)"
 SCHEMES = ("noma", "tdma")
 RANDOM_LAYOUTS = range(10)  # the README's "10 seeded random layouts": seeds 0-9
+# The README's numbers were computed on another machine, whose kernels round the last bit
+# differently (see tests/test_reproduce.py): its printed digits are the tolerance. The closed-form
+# values lie at least 9.7e-7 relative from a rounding boundary (measured). SCA/BCD's do not hold
+# to their digits: on the paper's NOMA scenario it stops after its 20 rounds, and its trust
+# region's accept and reject decisions follow the last bit of libm's exp and log (its cost moved
+# by 3.5e-4 relative, 15.3928 to 15.3981, across four kernel sets here): they meet the README to
+# SCA_RTOL beyond their printed digits.
+pytestmark = pytest.mark.reference
+SCA_RTOL = 1e-3
 
 
 # --- reading the README -------------------------------------------------------------------------
@@ -77,15 +91,28 @@ def as_printed(value: float, printed: str) -> str:
     return f"{value:.{decimals}f}"
 
 
-def assert_printed(values, printed) -> None:
-    """Each value, rounded as the README prints it, is what the README says."""
-    computed = tuple(as_printed(v, p) for v, p in zip(values, printed, strict=True))
+def assert_printed(values, printed, spreads=None) -> None:
+    """Each value, rounded as the README prints it, is what the README says; a value given a
+    spread (how far it moves from one machine to another) may be that far beyond the digits."""
+    spreads = [0.0] * len(printed) if spreads is None else spreads
+
+    def shown(value, printed, spread):
+        half_unit = 0.5 * 10.0 ** -len(printed.partition(".")[2])
+        near = spread > 0.0 and abs(value - float(printed)) <= half_unit + spread
+        return printed if near else as_printed(value, printed)
+
+    computed = tuple(shown(*row) for row in zip(values, printed, spreads, strict=True))
     assert computed == tuple(printed), f"computed {computed}, README.md says {tuple(printed)}"
 
 
 def percent(ratio: float) -> float:
     """A ratio as the README's percentages: 1.189 -> 18.9."""
     return 100.0 * (ratio - 1.0)
+
+
+def sca_spread(cost: float) -> float:
+    """How far an SCA/BCD cost may move from one machine to another (`SCA_RTOL`)."""
+    return SCA_RTOL * cost
 
 
 # --- what the tests share -----------------------------------------------------------------------
@@ -177,8 +204,10 @@ def test_where_the_heuristics_are_feasible(scenario):
         assert evaluate(layout, fly_and_serve_plan(layout, "noma"), "noma").feasible, seed
         for scheme in SCHEMES:
             assert evaluate(layout, shared_hover_plan(layout, scheme), scheme).feasible, seed
-        tdma = evaluate(layout, fly_and_serve_plan(layout, "tdma"), "tdma")
-        energy_short += tdma.violations["uav_energy"].slots > 0
+        try:
+            fly_and_serve_plan(layout, "tdma")
+        except InfeasiblePlanError as refused:  # the plan it built comes with the refusal
+            energy_short += refused.evaluation.violations["uav_energy"].slots > 0
     assert energy_short == int(out_of_energy)
 
 
@@ -216,6 +245,15 @@ def test_sca_on_the_paper_scenario(heuristics, sca):
             percent(tdma.cost / tdma.start_cost),
         ),
         printed,
+        (
+            0.0,
+            sca_spread(noma.cost),
+            0.0,
+            100.0 * sca_spread(noma.cost) / noma.start_cost,
+            sca_spread(tdma.cost),
+            0.0,
+            100.0 * sca_spread(tdma.cost) / tdma.start_cost,
+        ),
     )
     printed = stated("| rounds, subproblem solves | {}, {} | {}, {} (converged) |")
     assert tdma.stop_reason.startswith("converged") and not noma.stop_reason.startswith("conv")
@@ -252,6 +290,7 @@ def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
             sca["tdma"].cost,
         ),
         (noma_start, tdma_start, sca_noma, sca_tdma),
+        (0.0, 0.0, sca_spread(sca["noma"].cost), sca_spread(sca["tdma"].cost)),
     )
     from test_sca_start_plan import plan_with_local_tail  # the test the README cites
 
@@ -286,7 +325,8 @@ def test_the_lower_bound_table(heuristics, sca, bounds):
             hover,
             percent(hover / bound.value),
         )
-        assert_printed(computed, printed)
+        spread = sca_spread(optimised)
+        assert_printed(computed, printed, (0, 0, 0, spread, 100 * spread / bound.value, 0, 0))
     order = stated("In NOMA the bound's completion order (users {}, {}, {}, {}, {})")
     assert bounds["noma"].order == tuple(int(user) for user in order)
 
@@ -312,7 +352,10 @@ def test_the_references_beside_the_learners(heuristics, sca):
     references = stated_all("| shared-hover {}, SCA/BCD {} |")
     assert len(references) == 2  # the NOMA and the TDMA row of the shipped runs
     for scheme, printed in zip(SCHEMES, references, strict=True):
-        assert_printed((heuristics["shared-hover", scheme].cost, sca[scheme].cost), printed)
+        cost = sca[scheme].cost
+        assert_printed(
+            (heuristics["shared-hover", scheme].cost, cost), printed, (0, sca_spread(cost))
+        )
     targets = stated("issue 10 (NOMA mean <= {}, TDMA mean <= {})")
     assert_printed(
         (heuristics["shared-hover", "noma"].cost, heuristics["shared-hover", "tdma"].cost),
@@ -322,7 +365,7 @@ def test_the_references_beside_the_learners(heuristics, sca):
     noma, tdma = heuristics["fly-and-serve", "noma"], heuristics["fly-and-serve", "tdma"]
     assert_printed((noma.cost, tdma.cost, noma.num_slots, tdma.num_slots), row)
     (own_start,) = stated("polished_plan.csv`; SCA/BCD from its heuristic start {})")
-    assert as_printed(sca["noma"].cost, own_start) == own_start
+    assert_printed((sca["noma"].cost,), (own_start,), (sca_spread(sca["noma"].cost),))
 
 
 # --- the figures' all-local points (the only deterministic ones; the rest are studies) ----------

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.testing import assert_allclose
 
 from model.constraints import SlotViolations
-from model.geometry import distance_to_disk_m, spherical_step_m
+from model.geometry import distance_to_disk_m, segment_distance_to_disk_m, spherical_step_m
 from model.rates import least_secure_power_w
 from model.scenario import Scenario, with_random_users
 from model.transition import (
@@ -42,11 +43,12 @@ def _broken(violations: SlotViolations) -> dict[str, float]:
     scheme=SCHEMES,
     action_seed=st.integers(0, 2**32 - 1),
     towards_disk=st.booleans(),
+    slot_s=st.sampled_from([0.5, 6.0]),  # 6 s: steps of up to 120 m can cross the whole disk
 )
 def test_every_shielded_slot_of_a_random_walk_breaks_nothing(
-    layout_seed, scheme, action_seed, towards_disk
+    layout_seed, scheme, action_seed, towards_disk, slot_s
 ):
-    s = with_random_users(Scenario(), layout_seed)
+    s = with_random_users(Scenario(slot_s=slot_s), layout_seed)
     lay = layout(s)
     rng = np.random.default_rng(action_seed)
     state = initial_state(s)
@@ -137,6 +139,48 @@ def test_a_step_whose_push_would_leave_the_box_is_shortened():
     assert np.sqrt(20.0**2 - 10.0**2) <= outside <= np.sqrt(20.0**2 - 10.0**2) + 10.0 / 256
 
 
+def _flight_gap(s, here, end):
+    return segment_distance_to_disk_m(here, end, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+
+
+def test_a_step_across_the_disk_is_cut_before_it():
+    # The issue's case: slot_s = 6, a 106 m step through the disk at E's altitude, both ends
+    # 28 m from the disk. The end is kept 20 m before the rim, on the line, where the flight
+    # meets d_min: the nearest end of the half-space in front of q_S(n).
+    s = Scenario(slot_s=6.0)
+    here = np.array([290.0 - 25.0 - 28.0, 150.0, 100.0])
+    end, moved = safe_next_position(s, here, np.array([290.0 + 25.0 + 28.0, 150.0, 100.0]))
+    assert moved and _flight_gap(s, here, end) >= s.min_eve_distance_m * (1 - 1e-9)
+    assert_allclose(end, [290.0 - 25.0 - 20.0, 150.0, 100.0])
+
+
+@pytest.mark.parametrize("altitude", [100.0, 112.0])
+def test_a_uav_on_the_keep_out_boundary_slides_along_it(scenario, altitude):
+    # At d_min from the rim, a policy asking each slot for the point 10 m further round the
+    # boundary asks for a chord that dips below d_min; the layer moves the UAV across the
+    # tangent instead, so it keeps going round (it does not stop on the boundary).
+    s = scenario
+    centre = s.eve_centre
+    lift = altitude - s.eve_altitude_m
+    rim = s.eve_radius_m + np.sqrt(s.min_eve_distance_m**2 - lift**2)  # boundary's radius here
+
+    def round_the_boundary(angle):
+        return np.array([*(centre + rim * np.array([np.cos(angle), np.sin(angle)])), altitude])
+
+    here = round_the_boundary(1.0)
+    travelled = 0.0
+    for _ in range(12):
+        angle = np.arctan2(here[1] - centre[1], here[0] - centre[0])
+        ask = round_the_boundary(angle - 10.0 / rim)
+        assert _flight_gap(s, here, ask) < s.min_eve_distance_m * (1 - 1e-6)  # the chord dips
+        end, moved = safe_next_position(s, here, ask)
+        assert moved and _flight_gap(s, here, end) >= s.min_eve_distance_m * (1 - 1e-9)
+        assert np.linalg.norm(end - ask) < 1.5  # near what was asked
+        travelled += np.linalg.norm(end - here)
+        here = end
+    assert travelled > 12 * 9.5
+
+
 def test_an_allowed_step_is_left_alone(scenario):
     here = scenario.uav_start
     end, moved = safe_next_position(scenario, here, here + np.array([5.0, 3.0, 1.0]))
@@ -210,3 +254,35 @@ def test_non_finite_proposals_are_refused(scenario, paper_layout):
             scenario, paper_layout, state.position_m, state.remaining_bits, state.position_m,
             np.full(5, np.nan), np.full(5, 1e8), scheme="noma",
         )  # fmt: skip
+
+
+@pytest.mark.parametrize("scheme", ["noma", "tdma"])
+@pytest.mark.parametrize("floor_bps", [0.0, 0.9e6])
+def test_a_user_the_eavesdropper_can_sit_on_is_silenced(scheme, floor_bps):
+    # z_E = 0 and U4 at the disk's centre: its worst-case gain at E is infinite, so no power is
+    # secure (and with R_min^sec = 0 its secrecy rate is 0 at any power): the layer silences it
+    # and keeps the others' security, with no NaN on the way (once an AssertionError).
+    users = list(Scenario().users_xy_m)
+    users[3] = Scenario().eve_centre_xy_m
+    s = Scenario(eve_altitude_m=0.0, users_xy_m=users, min_secrecy_rate_bps=floor_bps)
+    lay = layout(s)
+    assert np.isposinf(lay.eve.user_gain_ub[3]) and np.isfinite(lay.eve.user_gain_ub[[0, 4]]).all()
+    state = initial_state(s)
+    everyone = np.full(s.num_users, s.max_tx_power_w)
+    decision = shield_decision(
+        s, lay, state.position_m, state.remaining_bits, state.position_m, everyone,
+        np.zeros(s.num_users), scheme=scheme,
+    )  # fmt: skip
+    assert decision.tx_power_w[3] == 0.0 and decision.silenced[3]
+    rates = slot_rates(
+        s, lay, gains_to_uav(s, lay, state.position_m), decision.tx_power_w, scheme=scheme
+    )
+    assert not np.isnan(rates.secrecy_bps).any()
+    assert not (secrecy_shortfall_bps(rates.secrecy_bps, s) * (decision.tx_power_w > 0)).any()
+    # Sending, its worst case is unbounded and its secrecy rate 0; its least power is inf.
+    loud = slot_rates(s, lay, gains_to_uav(s, lay, state.position_m), everyone, scheme=scheme)
+    assert np.isposinf(loud.at_eve_bps[3]) and loud.secrecy_bps[3] == 0.0
+    least = least_secure_power_w(
+        loud.sinr_at_uav, loud.sinr_at_eve, everyone, 0.9e6, s.bandwidth_hz, 1.0
+    )
+    assert np.isposinf(least[3])

@@ -10,7 +10,12 @@ from model.geometry import speed_mps
 from model.propulsion import economical_speed_mps
 from model.scenario import Scenario, with_random_users
 from model.transition import layout
-from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
+from solvers.baselines import (
+    InfeasiblePlanError,
+    NoFeasiblePlanError,
+    fly_and_serve_plan,
+    shared_hover_plan,
+)
 from solvers.sca import optimize
 from solvers.sca.context import Context
 from solvers.sca.settings import SCASettings
@@ -59,6 +64,17 @@ def test_a_user_that_cannot_be_secure_anywhere_is_named():
         optimize(scenario, "noma")
 
 
+@pytest.mark.parametrize("scheme", ["noma", "tdma"])
+def test_a_user_the_eavesdropper_can_sit_on_is_named_with_the_reason(scheme):
+    # z_E = 0 and user 4 inside the disk: its worst-case gain at E is infinite, so no power
+    # is secure, and its task is too large to finish locally within the UAV's endurance.
+    users = list(Scenario().users_xy_m)
+    users[3] = (290.0, 160.0)
+    scenario = dataclasses.replace(Scenario(), eve_altitude_m=0.0, users_xy_m=tuple(users))
+    with pytest.raises(NoFeasiblePlanError, match=r"^user 4: .*the eavesdropper can sit on it"):
+        optimize(scenario, scheme)
+
+
 def test_reachable_users_pass_the_check():
     scenario = Scenario()
     for scheme in ("noma", "tdma"):
@@ -80,7 +96,9 @@ def test_where_hovering_overspends_the_budget_the_start_loiters():
     budget; loitering at the economical speed instead of hovering fits it."""
     scenario = with_random_users(Scenario(), 0, 10)
     for make in (shared_hover_plan, fly_and_serve_plan):
-        hovering = evaluate(scenario, make(scenario, "noma"), "noma")
+        with pytest.raises(InfeasiblePlanError, match="uav_energy broken") as refused:
+            make(scenario, "noma")
+        hovering = refused.value.evaluation
         assert hovering.unfinished_bits == 0.0 and hovering.violations["uav_energy"].slots > 0
     start = starting_plan(Context.build(scenario, "noma", SCASettings()))
     assert start.method.endswith(", loitering") and start.evaluation.feasible
@@ -93,7 +111,9 @@ def test_loitering_flies_back_and_forth_at_the_economical_speed():
     economical = economical_speed_mps(scenario)
     assert np.isclose(speeds, economical).sum() > len(speeds) // 2  # most slots loiter
     assert not np.any(speeds < 1e-9)  # it never hovers
-    hovering = evaluate(scenario, shared_hover_plan(scenario, "noma"), "noma")
+    with pytest.raises(InfeasiblePlanError) as refused:  # hovering overspends the budget
+        shared_hover_plan(scenario, "noma")
+    hovering = refused.value.evaluation
     loitering = evaluate(scenario, plan, "noma")
     assert loitering.uav_flight_energy_j < 0.85 * hovering.uav_flight_energy_j
     assert loitering.violations["collision"].slots == 0

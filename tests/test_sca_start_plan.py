@@ -13,12 +13,24 @@ from model.evaluate import evaluate
 from model.plan import Plan, PlanError
 from model.scenario import Scenario, with_random_users
 from model.scenario_file import save_scenario
-from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
+from solvers.baselines import (
+    InfeasiblePlanError,
+    NoFeasiblePlanError,
+    fly_and_serve_plan,
+    shared_hover_plan,
+)
 from solvers.sca import SCASettings, optimize
 from uavmec.cli import main
 
 # One round: every assertion holds from the start on, and CI time is short.
 SETTINGS = SCASettings(max_iter=1)
+
+
+def infeasible_fly_and_serve(scenario, scheme) -> Plan:
+    """The plan fly-and-serve builds and refuses as infeasible (it never returns one)."""
+    with pytest.raises(InfeasiblePlanError) as refused:
+        fly_and_serve_plan(scenario, scheme)
+    return refused.value.plan
 
 
 def assert_feasible_and_no_costlier(scenario, scheme, start, result):
@@ -62,7 +74,7 @@ def test_the_heuristics_start_given_runs_the_same_optimisation():
 def test_an_infeasible_start_is_refused_naming_what_it_breaks():
     # Fly-and-serve with TDMA on random layout 0 runs out of UAV energy with data left.
     scenario = with_random_users(Scenario(), 0)
-    start = fly_and_serve_plan(scenario, "tdma")
+    start = infeasible_fly_and_serve(scenario, "tdma")
     with pytest.raises(NoFeasiblePlanError) as error:
         optimize(scenario, "tdma", SETTINGS, start=start)
     message = str(error.value)
@@ -179,7 +191,7 @@ def test_optimize_start_refuses_an_infeasible_plan_file_by_name(tmp_path):
     scenario = with_random_users(Scenario(), 0)
     scenario_file, start_file = tmp_path / "random.toml", tmp_path / "start.csv"
     save_scenario(scenario, scenario_file)
-    fly_and_serve_plan(scenario, "tdma").to_csv(start_file)
+    infeasible_fly_and_serve(scenario, "tdma").to_csv(start_file)
     result = CliRunner().invoke(
         main,
         [

@@ -1,11 +1,14 @@
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 from model.scenario import Scenario, ScenarioError, random_users, with_random_users
 from model.scenario_file import load_scenario, save_scenario, scenario_to_toml
+from uavmec.cli import main
 
 
 def test_defaults_are_table_iii(scenario):
@@ -138,3 +141,26 @@ def test_toml_lists_every_field(scenario):
     for f in dataclasses.fields(Scenario):
         key = f.name.removesuffix("_w") + "_dbm" if f.metadata["file_unit"] else f.name
         assert f"\n{key} = " in text
+
+
+def test_a_los_link_losing_more_than_a_nlos_one_is_refused(tmp_path, run):
+    # eta_LoS > eta_NLoS would make the gain grow with distance: the disk's distance bounds
+    # would bound nothing. Equality is the limit and allowed.
+    with pytest.raises(ScenarioError) as refused:
+        Scenario(los_excess_loss_db=23.5, nlos_excess_loss_db=23.0)
+    message = str(refused.value)
+    assert "'los_excess_loss_db' = 23.5" in message and "'nlos_excess_loss_db' = 23.0" in message
+    assert "[0, 23.0] dB" in message
+    Scenario(los_excess_loss_db=23.0, nlos_excess_loss_db=23.0)
+    path = tmp_path / "swapped.toml"
+    path.write_text("[channel]\nlos_excess_loss_db = 23.0\nnlos_excess_loss_db = 1.6\n")
+    result = CliRunner().invoke(main, ["scenario", "show", "--scenario", str(path)])
+    assert result.exit_code == 1, result.output  # the CLI's refusal, not a traceback
+    assert "los_excess_loss_db" in result.output and "Traceback" not in result.output
+
+
+def test_a_disk_that_is_a_point_on_the_jammer_is_refused():
+    # E would sit on the jammer at altitude 0: an infinite jamming gain, which bounds nothing.
+    with pytest.raises(ScenarioError, match=re.escape("'jammer_xy_m' = [300.0, 250.0]")):
+        Scenario(eve_centre_xy_m=(300.0, 250.0), eve_radius_m=0.0, eve_altitude_m=0.0)
+    Scenario(eve_centre_xy_m=(300.0, 250.0), eve_radius_m=1.0, eve_altitude_m=0.0)

@@ -113,11 +113,12 @@ def test_unknown_scheme(scenario):
 def test_constraint_terms(scenario):
     state = hover_state(scenario, position=(240.0, 150.0, 150.0))
     cpu = np.full(5, 1e8)
-    # 30 m in one slot is 60 m/s; and down to 95 m, 25 m horizontally from the disk's rim at 5 m
-    # below z_E... here: straight over the disk at the eavesdropper's altitude.
+    # 30 m in one slot is 60 m/s; and down to 95 m, 5 m straight below the disk's rim point
+    # (265, 150, 100). The flight passes that rim point closer than its end: in the plane y = 150
+    # the line from (240, 150) to (265, 95) is 125 / |(25, -55)| m from (265, 100).
     bad = step(scenario, state, [265.0, 150.0, 95.0], np.full(5, 0.1), cpu).flows.violations
     assert bad.speed > 0 and bad.altitude == pytest.approx(5.0)
-    assert bad.collision == pytest.approx(20.0 - 5.0)
+    assert bad.collision == pytest.approx(20.0 - 125.0 / np.hypot(25.0, 55.0))
     over = step(scenario, state, state.position_m, np.full(5, 0.12), np.full(5, 1.1e8))
     assert_allclose(over.flows.violations.power, 0.02)
     assert_allclose(over.flows.violations.frequency, 1e7)

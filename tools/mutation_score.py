@@ -23,8 +23,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "mutation.md"
 DETECTED = ("killed", "timeout")
-LISTED = re.compile(r"^- `((?:model|solvers)\.[\w.]+__mutmut_\d+)`")
-RESULT = re.compile(r"^\s*((?:model|solvers)\.[\w.]+__mutmut_\d+): (.+)$")
+LISTED = re.compile(r"^- `((?:model|solvers|drl|studies)\.[\w.]+__mutmut_\d+)`")
+RESULT = re.compile(r"^\s*((?:model|solvers|drl|studies)\.[\w.]+__mutmut_\d+): (.+)$")
 
 
 def equivalent_mutants(doc: Path = DOC) -> set[str]:

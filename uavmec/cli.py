@@ -230,6 +230,18 @@ def _write_plan(plan: Plan, output: Path) -> None:
     click.echo(f"wrote {output} ({plan.num_slots} slots)")
 
 
+def _baseline_plan(generate) -> Plan:
+    """The plan `generate()` builds. A generator that finds no feasible plan
+    (`NoFeasiblePlanError`, naming what breaks) or whose plan the model cannot judge
+    (`PlanError`) is a message and exit 1, before anything is written."""
+    from solvers.baselines import NoFeasiblePlanError
+
+    try:
+        return generate()
+    except (NoFeasiblePlanError, PlanError) as error:
+        raise click.ClickException(str(error)) from None
+
+
 @baseline.command("local")
 @SCENARIO_OPTION
 @PLAN_OUTPUT_OPTION
@@ -238,7 +250,8 @@ def baseline_local(scenario_file: Path | None, output: Path) -> None:
     check_paths([("-o", output)], [("--scenario", scenario_file)])
     from solvers.baselines import local_plan
 
-    _write_plan(local_plan(read_scenario(scenario_file)), output)
+    scenario = read_scenario(scenario_file)
+    _write_plan(_baseline_plan(lambda: local_plan(scenario)), output)
 
 
 def _heuristic_command(name: str, function_name: str, summary: str) -> None:
@@ -251,11 +264,8 @@ def _heuristic_command(name: str, function_name: str, summary: str) -> None:
         import solvers.baselines
 
         generate = getattr(solvers.baselines, function_name)
-        try:
-            plan = generate(read_scenario(scenario_file), scheme)
-        except solvers.baselines.NoFeasiblePlanError as error:
-            raise click.ClickException(str(error)) from None
-        _write_plan(plan, output)
+        scenario = read_scenario(scenario_file)
+        _write_plan(_baseline_plan(lambda: generate(scenario, scheme)), output)
 
 
 _heuristic_command(
@@ -718,23 +728,40 @@ def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) 
 @SCENARIO_OPTION
 @SCHEME_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print the bound and its parts as JSON.")
-def bound_command(scenario_file: Path | None, scheme: str, as_json: bool) -> None:
+@click.option(
+    "--method",
+    type=click.Choice(["auto", "exact", "relaxed"]),
+    default="auto",
+    show_default=True,
+    help="exact: over every set of users (K <= 10); relaxed: over set sizes (any K, delay "
+    "only); auto: exact up to 10 users, relaxed beyond.",
+)
+def bound_command(scenario_file: Path | None, scheme: str, as_json: bool, method: str) -> None:
     """A certified lower bound on the cost U_c of every feasible plan (docs/lower-bound.md):
     its value, its delay and energy parts, the steps they rest on and the time it took."""
     from solvers.bound import lower_bound
 
     resolved = read_scenario(scenario_file)
-    bound = lower_bound(resolved, scheme)
+    try:
+        bound = lower_bound(resolved, scheme, method=method)
+    except ValueError as error:
+        raise click.ClickException(str(error)) from None
     if as_json:
         click.echo(json.dumps(bound.to_dict(), indent=2, allow_nan=False))
         return
+    order = " ".join(map(str, bound.order)) if bound.order else "none (over set sizes)"
     lines = [
         f"lower bound on U_c, scheme {scheme}: {bound.value:.6g}",
         f"  delay part   {bound.delay_part:.6g} (T_c >= {bound.delay_s:.6g} s)",
         f"  energy part  {bound.energy_part:.6g}",
-        f"  argument     {bound.method}, completion order {' '.join(map(str, bound.order))}",
+        f"  argument     {bound.method}, completion order {order}",
         f"  time         {bound.seconds:.3g} s",
     ]
+    if bound.insecure_users:
+        lines.append(
+            "  no secure rate (the eavesdropper's worst-case gain is infinite): users "
+            + " ".join(map(str, bound.insecure_users))
+        )
     for part, steps in bound.arguments.items():
         lines.append(f"  {part} part rests on:")
         lines += [f"    - {step}" for step in steps]

@@ -171,8 +171,9 @@ class Iterate:
 
     Feasible iterates are trimmed to their last completion (trailing slots with no user active
     would only cost the UAV flight energy) and hold zeros where a user is idle, which the model
-    ignores anyway. The UAV serves in every slot unless the start's mission ends early; the
-    blocks then keep that tail's positions and silence (nothing sent there is received).
+    ignores anyway, and for a user the eavesdropper can sit on (`make_iterate`). The UAV serves
+    in every slot unless the start's mission ends early; the blocks then keep that tail's
+    positions and silence (nothing sent there is received).
     """
 
     plan: Plan
@@ -232,20 +233,32 @@ class Iterate:
 
 
 def make_iterate(context: Context, plan: Plan) -> Iterate:
-    """Evaluate a plan; a feasible one is trimmed to its last completion and tidied."""
+    """Evaluate a plan; a feasible one is trimmed to its last completion and tidied.
+
+    Tidying silences a user the eavesdropper can sit on (an unbounded worst-case gain,
+    `model.rates.EveChannels`): its secrecy rate is 0 at every power, so a feasible plan can
+    only have it send where R_min^sec = 0, delivering nothing; silent, it saves the energy and
+    interferes with nobody (at E it is never weaker than anyone everywhere in the disk, as it
+    lies in the disk), so the plan stays feasible and the blocks never schedule it, which keeps
+    its infinite gain out of their subproblems.
+    """
     evaluation = evaluate(context.scenario, plan, context.scheme)
     if evaluation.feasible:
-        tidy = _tidied(plan, evaluation.trace.flows.active)
+        sendable = ~np.isposinf(context.layout.eve.user_gain_ub)
+        active = evaluation.trace.flows.active
+        tidy = _tidied(plan, active, active & sendable)
         if tidy is not plan:
             plan, evaluation = tidy, evaluate(context.scenario, tidy, context.scheme)
     return Iterate(plan, evaluation, merit_of(context, evaluation))
 
 
-def _tidied(plan: Plan, active) -> Plan:
+def _tidied(plan: Plan, active, sending=None) -> Plan:
     """The plan cut after the last slot in which a user is active, zeros where users are idle
-    (the model ignores those decisions anyway); the plan itself if that changes nothing."""
+    (the model ignores those decisions anyway) and powers zero where `sending` (N, K) is False
+    (`active` by default); the plan itself if that changes nothing."""
+    sending = active if sending is None else sending
     last = int(np.flatnonzero(active.any(axis=1))[-1]) + 1 if active.any() else 1
-    power = np.where(active[:last], plan.tx_power_w[:last], 0.0)
+    power = np.where(sending[:last], plan.tx_power_w[:last], 0.0)
     cpu = np.where(active[:last], plan.cpu_hz[:last], 0.0)
     if (
         last == plan.num_slots

@@ -36,7 +36,13 @@ from model.plan import Plan
 from model.propulsion import cheapest_propulsion_power_w
 from model.rates import eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sinr
 from model.transition import time_share
-from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, shared_hover_plan
+from solvers.baselines import (
+    InfeasiblePlanError,
+    NoFeasiblePlanError,
+    fly_and_serve_plan,
+    shared_hover_plan,
+    what_breaks,
+)
 
 __all__ = ["GIVEN_PLAN", "StartingPlan", "check_secrecy_reachable", "given_start", "starting_plan"]
 
@@ -84,11 +90,16 @@ def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
         return
     user = int(unreachable[0])
     others = ", ".join(str(u + 1) for u in unreachable[1:])
+    why = (
+        "the eavesdropper can sit on it (its disk at z_E = 0 covers the user): the worst-case "
+        "rate at the eavesdropper is unbounded"
+        if np.isposinf(at_eve[user])
+        else "with the UAV straight above it at Z_min and every other user jamming the eavesdropper"
+    )
     raise NoFeasiblePlanError(
         f"user {user + 1}: its secrecy rate cannot reach R_min^sec = "
         f"{s.min_secrecy_rate_bps:.4g} bit/s anywhere (at most {best_secrecy[user]:.4g} bit/s, "
-        f"with the UAV straight above it at Z_min and every other user jamming the "
-        f"eavesdropper), so the secrecy constraint (ratesec) forbids every transmission; and "
+        f"{why}), so the secrecy constraint (ratesec) forbids every transmission; and "
         f"computing its {s.task_bits:.4g} bit locally takes {local_s:.4g} s, longer than the "
         f"UAV's energy lasts ({endurance_s:.4g} s at best): no plan with the UAV serving "
         f"throughout finishes its task (scheme {scheme})"
@@ -110,11 +121,14 @@ def starting_plan(context) -> StartingPlan:
             ("shared-hover", shared_hover_plan),
             ("fly-and-serve", fly_and_serve_plan),
         ):
+            name = f"{method}, loitering" if loiter else method
             try:
                 plan = make(s, scheme, longest if loiter else None, loiter=loiter)
+            except InfeasiblePlanError as error:  # kept: the message names the best of these
+                candidates.append(StartingPlan(name, error.plan, error.evaluation))
+                continue
             except NoFeasiblePlanError:
                 continue
-            name = f"{method}, loitering" if loiter else method
             candidates.append(StartingPlan(name, plan, evaluate(s, plan, scheme)))
         feasible = [c for c in candidates if c.evaluation.feasible]
         if feasible:
@@ -149,7 +163,7 @@ def given_start(context, plan: Plan) -> StartingPlan:
     if not evaluation.feasible:
         raise NoFeasiblePlanError(
             f"the start plan is infeasible ({evaluation.num_slots} slots, scheme "
-            f"{context.scheme}): it {_what_is_wrong(s, evaluation)}; SCA/BCD needs a feasible "
+            f"{context.scheme}): it {what_breaks(s, evaluation)}; SCA/BCD needs a feasible "
             "start (every constraint kept, every task finished)"
         )
     return StartingPlan(GIVEN_PLAN, plan, evaluation)
@@ -159,24 +173,5 @@ def _why_infeasible(scenario, candidate: StartingPlan) -> str:
     e = candidate.evaluation
     return (
         f"no feasible starting plan: the best heuristic ({candidate.method}, {e.num_slots} "
-        f"slots) {_what_is_wrong(scenario, e)}"
-    )
-
-
-def _what_is_wrong(scenario, e: Evaluation) -> str:
-    """What makes an evaluated plan infeasible: the users left with data, each broken
-    constraint with its slot count and worst violation, and the UAV energy used."""
-    left = [
-        f"user {user + 1} with {e.user_unfinished_bits[user]:.4g} bit unfinished"
-        for user in np.flatnonzero(e.user_unfinished_bits > 0.0)
-    ]
-    broken = [
-        f"{kind} broken in {report.slots} slot(s) (worst {report.worst:.4g} {report.unit})"
-        for kind, report in e.violations.items()
-        if report.slots
-    ]
-    return (
-        f"leaves {', '.join(left) or 'no data unfinished'}"
-        + (f"; {', '.join(broken)}" if broken else "")
-        + f" (UAV energy {e.uav_energy_j:.6g} J of {scenario.uav_energy_budget_j:g} J)"
+        f"slots) {what_breaks(scenario, e)}"
     )

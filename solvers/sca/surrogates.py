@@ -78,6 +78,11 @@ def secrecy_dc_form(scenario, layout_, gain_to_uav, *, noma: bool) -> SecrecyDCF
     `secrecy_rate_bps` the rate is the `SecrecyDCForm` identity (while it is positive). With TDMA
     there is no interference: X^int is the noise at S and the jamming floor at E.
 
+    A user the eavesdropper can sit on has h^ub_{k,E} = +inf (`model.rates.EveChannels`): its
+    X_E^tot is infinite whenever it sends, so it can never be scheduled (the iterates keep it
+    silent, `solvers.sca.context.make_iterate`); the weights are selected rather than masked by
+    a product, so that its infinite gain leaves no NaN (inf * 0) in anyone else's terms.
+
     Parameters
     ----------
     scenario : Scenario
@@ -95,7 +100,7 @@ def secrecy_dc_form(scenario, layout_, gain_to_uav, *, noma: bool) -> SecrecyDCF
     if noma:
         uav_interference = sic_decoded_after(gain) * gain[..., None, :]
         eve_interference = np.broadcast_to(
-            eve.weaker_everywhere * eve.user_gain_lb[..., None, :], (*shape, k)
+            np.where(eve.weaker_everywhere, eve.user_gain_lb[..., None, :], 0.0), (*shape, k)
         )
     else:
         uav_interference = np.zeros((*shape, k))
@@ -107,14 +112,18 @@ def secrecy_dc_form(scenario, layout_, gain_to_uav, *, noma: bool) -> SecrecyDCF
     return SecrecyDCForm(
         uav_total=LogTerm(uav_noise, uav_interference + own * gain[..., None, :]),
         uav_interference=LogTerm(uav_noise, uav_interference),
-        eve_total=LogTerm(eve_floor, eve_interference + own * eve.user_gain_ub),
+        eve_total=LogTerm(
+            eve_floor, eve_interference + np.where(own, eve.user_gain_ub[..., None, :], 0.0)
+        ),
         eve_interference=LogTerm(eve_floor, eve_interference),
     )
 
 
 def log_term_value(term: LogTerm, power_w) -> np.ndarray:
-    """X(p) of a `LogTerm`. [W]"""
-    return term.offset_w + np.einsum("...kl,...l->...k", term.weights, np.asarray(power_w))
+    """X(p) of a `LogTerm`; a silent user adds nothing, even over an infinite gain. [W]"""
+    power = np.asarray(power_w)
+    weights = np.where(power[..., None, :] == 0.0, 0.0, term.weights)
+    return term.offset_w + np.einsum("...kl,...l->...k", weights, power)
 
 
 def normalized_terms(form: SecrecyDCForm, power_w, power_unit_w: float, schedule):

@@ -14,9 +14,14 @@ curvature factor, and where the model turns out much too cautious (the merit fal
 twice what it predicts) it halves the factor.
 
 The rest is exact or conservative: the speed bound eq. (eq:1a) is a second-order cone, the
-altitude bounds eq. (eq:1d) are linear, collision avoidance eq. (eq:1b) is the distance to the
-disk linearised from outside (a lower bound, `surrogates.collision_linearization`) and the
-propulsion energy is the upper bound of `surrogates.induced_slack_expansion`.
+altitude bounds eq. (eq:1d) are linear, and the propulsion energy is the upper bound of
+`surrogates.induced_slack_expansion`. Collision avoidance eq. (eq:1b) holds along each flight
+q_S(n) -> q_S(n+1), not only at its ends, through a convex sufficient condition: with y_n the
+disk's point nearest the iterate's flight, at its nearest point p_n, and g_n the unit normal from
+y_n to p_n (`surrogates.collision_linearization` at p_n), both ends must satisfy
+g_n . (q - y_n) >= d_min. That half-space does not meet the keep-out region (d < d_min), and it
+is convex, so the whole new flight lies in it and clears; at the iterate the flight lies in it
+already (g_n separates the disk from the flight, with the gap d(p_n) >= d_min).
 
 The power block leaves many transmissions exactly at R_min^sec, and any move that lowers one of
 those rates breaks its secrecy; the driver therefore lets a step that the model rejects for
@@ -39,7 +44,7 @@ from typing import NamedTuple
 import cvxpy as cp
 import numpy as np
 
-from model.geometry import speed_mps
+from model.geometry import segment_closest_point_m, speed_mps
 from solvers.sca.margins import ROOM
 from solvers.sca.power import CUBE_SCALE, WindowRates, secrecy_floor, uav_cpu_cap
 from solvers.sca.surrogates import (
@@ -61,6 +66,7 @@ __all__ = [
     "TrajectoryParams",
     "TrajectoryWindowProblem",
     "build_trajectory_problem",
+    "flight_halfspaces",
     "trajectory_values",
 ]
 
@@ -82,9 +88,10 @@ class TrajectoryParams(NamedTuple):
     uav_cpu_cap: cp.Parameter  # ()
     altitude_low: cp.Parameter  # (W,) Z_min with margin
     altitude_high: cp.Parameter  # (W,)
-    collision_offset: cp.Parameter  # (W,) d0 - g_d . q0 of the linearised distance
-    collision_gradient: tuple  # 3 x (W,) g_d
-    collision_floor: cp.Parameter  # (W,) d_min with margin
+    collision_offset: cp.Parameter  # (W+1,) -g_n . y_n of each segment's half-space
+    collision_gradient: tuple  # 3 x (W+1,) g_n
+    collision_floor_start: cp.Parameter  # (W+1,) d_min with margin at each segment's start
+    collision_floor_end: cp.Parameter  # (W+1,) and at its end
     speed_cap: cp.Parameter  # (W+1,) longest step of each segment
     slack_constant: cp.Parameter  # (W+1,) -y0^2 - c^2 |u0|^2 of the slack's tangent
     slack_slope: cp.Parameter  # (W+1,) 2 y0
@@ -131,9 +138,10 @@ def build_trajectory_problem(size: int, num_users: int) -> TrajectoryWindowProbl
         uav_cpu_cap=cp.Parameter(nonneg=True, name="uav_cpu_cap"),
         altitude_low=vector(size, "altitude_low"),
         altitude_high=vector(size, "altitude_high"),
-        collision_offset=vector(size, "collision_offset"),
-        collision_gradient=tuple(vector(size, f"collision_gradient_{c}") for c in "xyz"),
-        collision_floor=vector(size, "collision_floor"),
+        collision_offset=vector(size + 1, "collision_offset"),
+        collision_gradient=tuple(vector(size + 1, f"collision_gradient_{c}") for c in "xyz"),
+        collision_floor_start=vector(size + 1, "collision_floor_start"),
+        collision_floor_end=vector(size + 1, "collision_floor_end"),
         speed_cap=vector(size + 1, "speed_cap", nonneg=True),
         slack_constant=vector(size + 1, "slack_constant"),
         slack_slope=vector(size + 1, "slack_slope", nonneg=True),
@@ -159,9 +167,12 @@ def build_trajectory_problem(size: int, num_users: int) -> TrajectoryWindowProbl
     )
     rates = linear - margin  # credited, and held to the secrecy floor
     charged_rates = linear + margin  # what the UAV computes
-    distance = params.collision_offset + sum(
-        cp.multiply(params.collision_gradient[c], moving[:, c]) for c in range(3)
-    )
+
+    def clearance(ends):  # g_n . (q - y_n) at one end of each segment
+        return params.collision_offset + sum(
+            cp.multiply(params.collision_gradient[c], ends[:, c]) for c in range(3)
+        )
+
     slack_tangent = (
         params.slack_constant
         + cp.multiply(params.slack_slope, induced)
@@ -184,7 +195,8 @@ def build_trajectory_problem(size: int, num_users: int) -> TrajectoryWindowProbl
         step_length <= params.speed_cap,  # eq. (eq:1a)
         moving[:, 2] >= params.altitude_low,  # eq. (eq:1d)
         moving[:, 2] <= params.altitude_high,
-        distance >= params.collision_floor,  # eq. (eq:1b), conservative
+        clearance(positions[:-1]) >= params.collision_floor_start,  # eq. (eq:1b), conservative
+        clearance(positions[1:]) >= params.collision_floor_end,
         rates >= params.secrecy_floor,  # eq. (ratesec)
         charged >= charged_rates,
         cp.sum(charged_rates, axis=1) <= params.uav_cpu_cap,  # eq. (Lkoff)
@@ -195,6 +207,29 @@ def build_trajectory_problem(size: int, num_users: int) -> TrajectoryWindowProbl
     problem = cp.Problem(cp.Minimize(progress_objective), constraints)
     variables = TrajectoryVariables(positions, step, induced, charged, progress_variables)
     return TrajectoryWindowProblem(problem, params, variables, rates)
+
+
+def flight_halfspaces(scenario, start_m, end_m):
+    """The half-space g . q + c >= d_min that keeps each flight `start_m` -> `end_m` (J, 3)
+    clear of the eavesdropper's disk when both its ends lie in it (the module docstring).
+
+    g is the unit normal from the disk's point y nearest the flight to the flight's nearest point
+    p (`surrogates.collision_linearization` at p) and c = -g . y, so g . q + c is the distance
+    to the disk linearised at p, which at p is the flight's least distance d(p). y maximises
+    g . y over the disk, so the half-space g . q + c >= d_min keeps d_min from every disk point,
+    and the flight lies in g . q + c >= d(p) (g separates it from the disk).
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        (J, 3) normals g [1] and (J,) offsets c [m].
+    """
+    s = scenario
+    nearest_m = segment_closest_point_m(
+        start_m, end_m, s.eve_centre, s.eve_radius_m, s.eve_altitude_m
+    )
+    distance_m, normal = collision_linearization(s, nearest_m)
+    return normal, distance_m - np.einsum("jc,jc->j", normal, nearest_m)
 
 
 def trajectory_values(
@@ -239,8 +274,6 @@ def trajectory_values(
 
     # The position bounds keep their margins even where the iterate is closer to the bound
     # than that: every bounded position can move, so the subproblem can still meet them.
-    distance_m, distance_gradient = collision_linearization(s, moving_m)
-    distance = distance_m / length
     collision_floor = s.min_eve_distance_m * (1.0 + margin) / length
     altitude = moving[:, 2]
     z_low = s.min_altitude_m * (1.0 + margin) / length
@@ -250,6 +283,18 @@ def trajectory_values(
     all_positions = np.vstack([before_m[None, :], moving_m, after_m[None, :]])
     steps = np.diff(all_positions, axis=0) / length
     segment_live = start - 1 + np.arange(w + 1) < serving_slots
+    # Each segment's half-space (module docstring). A fixed end (q_S(s-1), q_S(s+W)) or a dead
+    # segment gets a floor below its value: the iterate is feasible, so a fixed end of a live
+    # flight is at least d_min into the half-space already.
+    distance_gradient, collision_offset_m = flight_halfspaces(
+        s, all_positions[:-1], all_positions[1:]
+    )
+    collision_offset = collision_offset_m / length
+    clearance = collision_offset + np.einsum(
+        "jc,ijc->ij", distance_gradient, np.stack([all_positions[:-1], all_positions[1:]]) / length
+    )  # (2, W+1): each segment's start and end
+    moving_end = np.stack([np.arange(w + 1) >= 1, np.arange(w + 1) < w])
+    collision_floors = np.where(moving_end & segment_live, collision_floor, clearance - 1.0)
     step_length = np.linalg.norm(steps, axis=1)
     speed_cap = np.where(segment_live, 1.0 - margin, LOOSE_STEP)
     induced0 = induced_slack_expansion(
@@ -283,8 +328,9 @@ def trajectory_values(
         params.uav_cpu_cap: uav_cpu_cap(context, rates),
         params.altitude_low: np.where(position_live, z_low, altitude - 1.0),
         params.altitude_high: np.where(position_live, z_high, altitude + 1.0),
-        params.collision_offset: distance - np.einsum("wc,wc->w", distance_gradient, moving),
-        params.collision_floor: np.where(position_live, collision_floor, distance - 1.0),
+        params.collision_offset: collision_offset,
+        params.collision_floor_start: collision_floors[0],
+        params.collision_floor_end: collision_floors[1],
         params.speed_cap: speed_cap,
         params.slack_constant: -(induced0**2) - tangent_scale * step_length**2,
         params.slack_slope: 2.0 * induced0,

@@ -3,7 +3,9 @@
     python tests/data/record_unshielded_trace.py OUT.npz
 
 It was recorded with the environment as it was before the safety layer existed (commit
-5090d05, `UavMecEnv` without a `shield` argument); rerun it only to re-record on purpose.
+5090d05, `UavMecEnv` without a `shield` argument); rerun it only to re-record on purpose. The
+replay meets it to 1e-12 relative, not to the bit: numpy's and libm's kernels round the last bit
+differently on different CPUs.
 """
 
 import sys
