@@ -1,8 +1,10 @@
+import dataclasses
 import os
 import stat
 
 import numpy as np
 import pytest
+import torch
 from click.testing import CliRunner
 from hypothesis import HealthCheck, settings
 
@@ -41,6 +43,25 @@ def scenario() -> Scenario:
 @pytest.fixture(scope="session")
 def paper_layout(scenario):
     return layout(scenario)
+
+
+@pytest.fixture(scope="session")
+def small(scenario):
+    """A reduced problem for training tests: two users near the start, tasks done in about
+    25 slots."""
+    return dataclasses.replace(
+        scenario, num_users=2, users_xy_m=((150.0, 250.0), (130.0, 300.0)), task_bits=5e7
+    )
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Training is reproducible per thread count: a module that trains uses one thread
+    (`pytestmark = pytest.mark.usefixtures("one_torch_thread")`)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture

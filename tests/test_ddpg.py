@@ -36,22 +36,7 @@ from model.evaluate import evaluate
 from model.scenario_file import save_scenario
 from uavmec.cli import main
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Reproducibility holds per thread count; tests use one."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def small(scenario):
-    """A reduced problem: two users near the start, tasks done in about 25 slots."""
-    return dataclasses.replace(
-        scenario, num_users=2, users_xy_m=((150.0, 250.0), (130.0, 300.0)), task_bits=5e7
-    )
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def quick_config(**changes) -> DDPGConfig:

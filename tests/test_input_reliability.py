@@ -258,13 +258,6 @@ class Interrupted(Exception):
     pass
 
 
-@pytest.fixture(scope="module")
-def small(scenario):
-    return dataclasses.replace(
-        scenario, num_users=2, users_xy_m=((150.0, 250.0), (130.0, 300.0)), task_bits=5e7
-    )
-
-
 def _quick(**changes):
     settings = dict(episodes=2, max_slots=8, checkpoint_every=5, learning_starts=8, seed=1)
     return DDPGConfig(**(settings | changes))

@@ -29,22 +29,7 @@ from model.transition import (
 from solvers.safety import local_tail_cost, secure_powers
 from studies.grid import Cell
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Training is reproducible per thread count; these tests use one."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture(scope="module")
-def small(scenario):
-    """Two users near the start: tasks done in about 25 slots."""
-    return dataclasses.replace(
-        scenario, num_users=2, users_xy_m=((150.0, 250.0), (130.0, 300.0)), task_bits=5e7
-    )
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _uniform_actions(env, seed):
