@@ -182,8 +182,10 @@ def check_runs(runs: pd.DataFrame, source="runs") -> pd.DataFrame:
     repeated = runs[runs.duplicated(keys, keep=False)]
     if not repeated.empty:
         first = repeated.iloc[0]
+        # The rows of the first repeated run only, not of every repeated one.
+        count = int((repeated[keys] == first[keys]).all(axis=1).sum())
         raise ValueError(
-            f"{source}: {int(repeated.duplicated(keys).sum()) + 1} rows for method "
+            f"{source}: {count} rows for method "
             f"{first['method']}, scheme {first['scheme']}, layout {first['layout']}, seed "
             f"{first['seed']}: one run per method, scheme, layout and seed"
         )
@@ -197,7 +199,9 @@ def check_runs(runs: pd.DataFrame, source="runs") -> pd.DataFrame:
             "(an empty cost is a run without a plan)"
         )
     checked["cost"] = cost
-    checked["feasible"] = checked["feasible"].fillna(False).astype(bool)
+    # An empty cell is a run without a plan; `where`, not `fillna`, so that an all-empty
+    # column (read as floats) is not downcast, which pandas deprecates.
+    checked["feasible"] = checked["feasible"].where(checked["feasible"].notna(), False).astype(bool)
     checked["layout"] = checked["layout"].astype(str)
     return checked.reset_index(drop=True)
 

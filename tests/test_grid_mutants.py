@@ -458,3 +458,57 @@ def test_a_row_that_says_a_plan_was_handed_over_needs_the_plan(tmp_path, scenari
     for row in ({"value": 1, "no_plan": "diverged"}, {"value": 1}):
         _write_record(study, cell, row, [])
         assert grid.load_row(study, cell) == row
+
+
+def test_the_progress_bar_counts_cells_and_says_what_it_resumes(tmp_path, scenario, capsys):
+    study = prepare_study_dir(tmp_path, scenario, {})
+    cells = [Cell("m", "noma", "paper", seed) for seed in range(3)]
+    run_grid(cells[:1], _value, study, {}, progress=True, description="demo")
+    out, first = capsys.readouterr()
+    assert "resuming" not in out + first  # nothing was done before
+    assert "demo: 100%" in first and "1/1" in first and "cell/s" in first
+    run_grid(cells, _value, study, {}, progress=True, description="demo")
+    out, err = capsys.readouterr()
+    assert "resuming: 1 of 3 cells already done" in out
+    assert "demo:  33%" in err and "1/3" in err and "3/3" in err
+    run_grid(cells, _value, study, {}, progress=True, description="demo")
+    assert "resuming" not in "".join(capsys.readouterr())  # nothing left to do
+    run_grid(cells, _value, study, {}, progress=False)
+    assert capsys.readouterr() == ("", "")
+
+
+def test_a_stored_cell_of_another_cell_with_the_same_key_is_recomputed(tmp_path, scenario, capsys):
+    study = prepare_study_dir(tmp_path, scenario, {})
+    first, second = Cell("a b", "noma", "paper", 1), Cell("a-b", "noma", "paper", 1)
+    run_grid([first], _value, study, {}, progress=False)
+    assert run_grid([second], _value, study, {}, progress=False)[0]["value"] == 2
+    assert "holds another cell" in capsys.readouterr().err
+    assert grid.load_row(study, second)["value"] == 2
+
+
+def test_a_worker_process_gets_the_cell_the_config_and_the_scenario(
+    tmp_path, scenario, monkeypatch
+):
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _InlinePool)
+    study = prepare_study_dir(tmp_path, scenario, {"k": 1})
+    rows = run_grid([Cell("m", "noma")], _echo, study, {"k": 1}, workers=2, progress=False)
+    assert rows == [{"config": {"k": 1}, "toml": (study / "scenario.toml").read_text()}]
+
+
+def test_the_progress_bar_is_shown_by_default_over_cells(tmp_path, scenario, capsys):
+    study = prepare_study_dir(tmp_path, scenario, {})
+    run_grid([Cell("m", "noma")], _value, study, {})
+    assert "cells: 100%" in capsys.readouterr().err
+
+
+def test_a_lock_file_that_is_not_a_pid_names_no_holder(tmp_path):
+    handle = os.open(tmp_path / "lock", os.O_RDWR | os.O_CREAT)
+    try:
+        os.write(handle, b"\xff12\n")  # not ASCII: no pid, and no crash
+        assert grid._read_pid(handle) is None
+        # One pid, then padding: only the first 64 bytes are read, a pid's length many times.
+        os.lseek(handle, 0, os.SEEK_SET)
+        os.write(handle, b"7" + b" " * 63 + b"9")
+        assert grid._read_pid(handle) == 7
+    finally:
+        os.close(handle)

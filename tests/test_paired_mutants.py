@@ -3,6 +3,7 @@ found unpinned (docs/mutation.md)."""
 
 import math
 import re
+import warnings
 import zlib
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from studies.paired import (
     _percentile_interval,
     _quantile,
     _strata,
+    check_runs,
     effective_cost,
     format_paired,
     interquartile_mean,
@@ -263,6 +265,15 @@ def test_a_layout_with_fewer_runs_weighs_by_its_runs():
     assert row["probability_of_improvement_ci95_high"] == 0.5
 
 
+def test_the_padding_of_a_layout_with_fewer_runs_is_not_a_comparison():
+    # A is always cheaper; L1 has one run each, padded to L0's three in the resamples.
+    rows = [(m, "noma", "L0", s, c) for m, c in (("A", 1.0), ("B", 2.0)) for s in range(3)]
+    rows += [("A", "noma", "L1", 0, 1.0), ("B", "noma", "L1", 0, 2.0)]
+    row = paired_comparison(_runs(rows), BootstrapSettings(reps=200, resample="runs")).iloc[0]
+    assert row["probability_of_improvement"] == 1.0
+    assert row["probability_of_improvement_ci95_low"] == 1.0
+
+
 def test_the_improvement_interval_spans_the_layouts_drawn():
     # One run each on two layouts, A cheaper on L0 only: a resample's P is the share of L0 in
     # its two draws, 0, 1/2 or 1 with chances 1/4, 1/2, 1/4, so the 95 % interval is [0, 1].
@@ -315,7 +326,9 @@ def test_methods_without_a_layout_in_common_give_an_empty_row():
 def test_runs_without_a_common_seed_say_so():
     runs = _runs([("A", "noma", "L0", s, 1.0) for s in (0, 1)])
     runs = pd.concat([runs, _runs([("B", "noma", "L0", s, 2.0) for s in (2, 3)])])
-    row = paired_comparison(runs, SETTINGS).iloc[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no mean of no pairs
+        row = paired_comparison(runs, SETTINGS).iloc[0]
     assert (row["layouts"], row["pairs"]) == (1, 0) and math.isnan(row["a_cheaper_fraction"])
     assert row["interval_note"] == ("no runs to pair (no common seed): no wins or mean difference")
     assert row["probability_of_improvement"] == 1.0  # drawn per layout, not per pair
@@ -398,9 +411,40 @@ def test_the_strata_follow_the_order_of_appearance_or_the_one_given():
 # --- normalised costs and profiles ------------------------------------------------------------
 @pytest.mark.parametrize(("cost", "shown"), [(0.0, "0"), (-2.0, "-2")])
 def test_a_layout_whose_best_cost_is_not_positive_is_refused(cost, shown):
-    runs = _runs(_spread("A", "noma", 0.0) + [("B", "noma", "L9", 0, cost)])
+    # L8's best cost 0.5 comes first and is a cost like any other.
+    runs = _runs([("B", "noma", "L8", 0, 0.5)] + _spread("A", "noma", 0.0))
+    runs = pd.concat([runs, _runs([("B", "noma", "L9", 0, cost)])], ignore_index=True)
     with pytest.raises(ValueError, match=rf"^best cost on layout L9 is {shown}: <= 0$"):
         normalised_scores(runs)
+
+
+def test_the_best_cost_is_the_layouts_cheapest_feasible_run_without_warnings():
+    runs = _runs([("A", "noma", "L0", 0, 4.0), ("B", "noma", "L0", 0, 3.0, False)])
+    runs = pd.concat([runs, _runs([("A", "noma", "L1", 0, 2.0, False)])], ignore_index=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # inf / inf on L1, where no run is feasible
+        scores = normalised_scores(runs)
+    assert scores["best_cost"].dtype == np.float64
+    assert scores["best_cost"].tolist()[:2] == [4.0, 4.0] and math.isnan(scores["best_cost"][2])
+    assert scores["ratio_to_best"].tolist() == [1.0, math.inf, math.inf]
+
+
+@pytest.mark.parametrize(
+    ("bounds", "ratios"),
+    [([0.5, 1.0], [4.0, 3.0]), ([0.0, 1.0], None), ([math.inf, 1.0], None), ([-1.0, 1.0], None)],
+)
+def test_a_ratio_to_the_bound_needs_every_bound_positive_and_finite(bounds, ratios):
+    runs = _runs([("A", "noma", "L0", 0, 2.0), ("B", "noma", "L0", 0, 3.0)])
+    scores = normalised_scores(runs.assign(lower_bound=bounds))
+    assert ("ratio_to_bound" in scores) == (ratios is not None)
+    if ratios is not None:
+        assert scores["ratio_to_bound"].tolist() == ratios
+
+
+def test_a_runs_table_refused_without_a_source_names_the_runs():
+    runs = _runs(_spread("A", "noma", 0.0)).drop(columns="feasible")
+    with pytest.raises(ValueError, match=r"^runs: no column feasible"):
+        paired_comparison(runs)
 
 
 def test_a_best_cost_below_one_is_a_cost_like_any_other():
@@ -437,6 +481,7 @@ def test_a_tau_max_just_above_one_is_allowed():
 
 def test_the_profile_lists_methods_in_the_order_of_the_runs():
     profile = performance_profile(_scores(3.0), [1, 2, 4])
+    assert profile["tau"].dtype == np.float64  # thresholds given as integers too
     assert profile["method"].tolist() == ["B"] * 3 + ["A"] * 3
     assert profile["fraction"].tolist() == [0.0, 0.0, 1.0, 1.0, 1.0, 1.0]
     assert profile.index.tolist() == list(range(6))
@@ -473,8 +518,8 @@ def _profile(methods_by_scheme, taus=(1.0, 2.0, 4.0)):
 def test_the_profile_figure_has_one_panel_a_scheme_with_a_step_line_a_method(drawn, tmp_path):
     import matplotlib.pyplot as plt
 
-    # Twelve methods, listed against their sorted order, so that colours and styles wrap.
-    methods = [f"m{i:02d}" for i in range(11, -1, -1)]
+    # 22 methods, listed against their sorted order, so that colours and styles wrap twice.
+    methods = [f"m{i:02d}" for i in range(21, -1, -1)]
     profile = _profile({"noma": methods, "tdma": methods[:2]})
     plot_profile(profile, tmp_path / "p.png")
     ((figure, path),) = drawn
@@ -572,13 +617,18 @@ def test_the_difference_interval_resamples_layouts_from_the_pairs_own_stream():
 
 
 def test_the_improvement_interval_resamples_layouts_from_the_pairs_own_stream():
+    # Several seeds: an interval of a probability over 40 layouts takes few values, which
+    # another stream could give too.
     runs, a, b = _one_run_a_layout()
-    row = pair_row(paired_comparison(runs, SETTINGS), "A", "B")
-    _, drawn = _layout_draws("improvement", len(a))
-    wins = ((a < b) + 0.5 * (a == b))[drawn].mean(axis=1)
-    low, high = np.quantile(wins, [0.025, 0.975])
-    assert row["probability_of_improvement_ci95_low"] == pytest.approx(low, abs=1e-12)
-    assert row["probability_of_improvement_ci95_high"] == pytest.approx(high, abs=1e-12)
+    for seed in range(8):
+        settings = BootstrapSettings(reps=200, seed=seed)
+        row = pair_row(paired_comparison(runs, settings), "A", "B")
+        rng = _generator(settings, "improvement", "noma", "A", "B")
+        drawn = rng.integers(0, len(a), size=(settings.reps, len(a)))
+        wins = ((a < b) + 0.5 * (a == b))[drawn].mean(axis=1)
+        low, high = np.quantile(wins, [0.025, 0.975])
+        assert row["probability_of_improvement_ci95_low"] == pytest.approx(low, abs=1e-12)
+        assert row["probability_of_improvement_ci95_high"] == pytest.approx(high, abs=1e-12)
 
 
 def test_two_pairs_with_the_same_costs_draw_their_own_resamples():
@@ -595,3 +645,59 @@ def pair_row(paired, first, second):
         "records"
     )
     return pd.Series(row)
+
+
+# --- the checks of a runs table ------------------------------------------------------------------
+def test_check_runs_converts_costs_feasibility_and_layouts_and_renumbers_rows():
+    runs = pd.DataFrame(
+        {
+            "method": ["A", "B"],
+            "scheme": ["noma", "noma"],
+            "layout": [3, 4],  # a layout number, read from CSV as an integer
+            "seed": [0, 0],
+            "cost": ["2.5", None],  # text, and a run without a plan
+            "feasible": [True, math.nan],  # not written: infeasible
+        },
+        index=[5, 7],
+    )
+    checked = check_runs(runs)
+    assert list(checked.columns) == list(runs.columns) and checked.index.tolist() == [0, 1]
+    assert checked["cost"].dtype == np.float64 and checked["cost"].tolist()[0] == 2.5
+    assert checked["feasible"].dtype == bool and checked["feasible"].tolist() == [True, False]
+    assert checked["layout"].tolist() == ["3", "4"]
+    # A feasible column left empty in every row is read as floats: NaN, infeasible.
+    checked = check_runs(runs.assign(feasible=[math.nan, math.nan]))
+    assert checked["feasible"].tolist() == [False, False]
+
+
+def test_a_refused_runs_table_says_what_a_runs_table_needs():
+    with pytest.raises(ValueError) as error:
+        check_runs(pd.DataFrame({"method": ["A"]}), "x.csv")
+    assert str(error.value) == (
+        "x.csv: no column scheme, layout, seed, cost, feasible; a study's runs.csv has "
+        "method, scheme, layout, seed, cost, feasible"
+    )
+    runs = _runs([("A", "noma", "L0", 0, 1.0)]).astype({"cost": object}).assign(cost=["cheap"])
+    with pytest.raises(ValueError) as error:
+        check_runs(runs, "x.csv")
+    assert str(error.value) == (
+        "x.csv: cost = 'cheap' in row 1 is not a number (an empty cost is a run without a plan)"
+    )
+
+
+def test_a_repeated_run_is_refused_naming_the_first_repeated_one():
+    # The same method, scheme, layout and seed twice, with different costs.
+    runs = _runs([("A", "noma", "L0", 0, 1.0), ("A", "noma", "L0", 0, 2.0)])
+    with pytest.raises(ValueError, match=r"^runs: 2 rows for method A, scheme noma, layout L0, "):
+        check_runs(runs)
+    # Two runs repeated: the count is of the first one's rows (it said 3 before the fix).
+    runs = _runs([("B", "noma", "L0", 0, 1.0), ("A", "noma", "L0", 0, 1.0)] * 2)
+    with pytest.raises(
+        ValueError, match=r"^runs: 2 rows for method B, scheme noma, layout L0, seed 0: one run"
+    ):
+        check_runs(runs)
+
+
+def test_an_empty_runs_table_is_refused():
+    with pytest.raises(ValueError, match=r"^x.csv: no runs: nothing to compare$"):
+        check_runs(_runs([("A", "noma", "L0", 0, 1.0)]).iloc[:0], "x.csv")

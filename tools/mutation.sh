@@ -9,7 +9,8 @@
 #                                      drl/env.py, studies/grid.py, studies/paired.py) with a
 #                                      score target, or the modules named after it
 #
-# One worker (--max-children 1): the machine has two cores and is shared. mutmut keeps its
+# One worker (--max-children 1) unless MUTATION_WORKERS says otherwise: the machine has two
+# cores and is shared, so use 2 only while nothing else runs (load below 2). mutmut keeps its
 # results in mutants/ (mutants/learning/mutants/ for the learning group) and re-tests only what
 # changed since the last run; delete that folder for a run from scratch. The score table counts
 # the equivalent mutants listed in docs/mutation.md.
@@ -70,7 +71,7 @@ start=$(date +%s)
 cd "$project"
 mkdir -p mutants
 # the progress spinner goes to the log; a failed clean run ends the script here
-mutmut run --max-children 1 "${patterns[@]}" >mutants/run.log 2>&1 || {
+mutmut run --max-children "${MUTATION_WORKERS:-1}" "${patterns[@]}" >mutants/run.log 2>&1 || {
     tail -n 40 mutants/run.log
     exit 1
 }
