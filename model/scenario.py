@@ -535,7 +535,15 @@ class Scenario:
                     f"scenario field 'users_xy_m': user {k} at [{x!r}, {y!r}] lies outside the "
                     f"area [0, {area_x!r}] x [0, {area_y!r}] m"
                 )
-        z0 = self.uav_start_m[2]
+        x0, y0, z0 = self.uav_start_m
+        if not (0.0 <= x0 <= area_x and 0.0 <= y0 <= area_y):
+            # The flight box starts at the start: outside it, the first slot's step back into
+            # the area could exceed V_max delta_t, which no plan (and not the safety layer) can
+            # avoid.
+            raise ScenarioError(
+                f"scenario field 'uav_start_m' = {list(self.uav_start_m)!r} lies outside the "
+                f"area [0, {area_x!r}] x [0, {area_y!r}] m"
+            )
         if not (self.min_altitude_m <= z0 <= self.max_altitude_m):
             raise ScenarioError(
                 f"scenario field 'uav_start_m' has altitude {z0!r} m outside "

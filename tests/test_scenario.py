@@ -71,6 +71,7 @@ def test_paper_layout_tells_fig5_story(scenario):
         ({"users_xy_m": [[1.0, 2.0]] * 4 + [[600.0, 1.0]]}, "user 5 at [600.0, 1.0] lies outside"),
         ({"users_xy_m": [[1.0, 2.0, 3.0]] * 5}, "user 1 = [1.0, 2.0, 3.0] is not an [x, y] pair"),
         ({"uav_start_m": (0.0, 250.0, 90.0)}, "'uav_start_m' has altitude 90.0 m outside"),
+        ({"uav_start_m": (-50.0, 250.0, 100.0)}, "[-50.0, 250.0, 100.0] lies outside the area"),
         ({"uav_start_m": (290.0, 150.0, 110.0)}, "closer than 'min_eve_distance_m' = 20.0 m"),
         ({"jammer_xy_m": (1.0, 2.0, 3.0)}, "'jammer_xy_m' = (1.0, 2.0, 3.0) must be a list of 2"),
     ],
