@@ -17,8 +17,9 @@ import torch
 from torch.nn.functional import mse_loss
 
 from drl.buffer import ReplayBatch
-from drl.env import DEFAULT_MAX_SLOTS, SHIELDS, SILENCE_THRESHOLD
+from drl.env import DEFAULT_MAX_SLOTS, OBSERVATIONS, POWER_ACTIONS, SHIELDS, SILENCE_THRESHOLD
 from drl.networks import (
+    ACTORS,
     BACKWARDS,
     Critic,
     actor_action,
@@ -94,6 +95,16 @@ class DDPGConfig:
     """Under the layer, shape the reward by the potential -(the cost of finishing locally),
     discounted by `gamma` (`drl.env.UavMecEnv`'s `shaping_discount`; chosen, not the paper's:
     see the README's "Learning under the layer"). None: on with the layer, off without it."""
+    actor: str = "mlp"
+    """The actor's architecture (`drl.networks.ACTORS`): "mlp", the paper's, or "user-set", a
+    network equivariant in the users for the general observation (`UserSetActor`)."""
+    power_action: str = "paper"
+    """How a power action scales (`drl.env.POWER_ACTIONS`): "paper", a P_max, or "shifted",
+    the range above the silence threshold onto (0, P_max] (the general policy's)."""
+    observation: str = "paper"
+    """What the agent observes (`drl.env.OBSERVATIONS`): "paper", Section III-B's observation,
+    or "general", the layout-aware one (users, eavesdropper and jammer relative to the UAV) of
+    the general policy."""
     backward: str = "manual"
     """Who forms the networks' gradients: "manual", their hand-written backward pass (faster),
     or "autograd", the reference (see `drl.networks`); the same to float rounding."""
@@ -121,6 +132,19 @@ class DDPGConfig:
             object.__setattr__(self, "reward_shaping", self.shield == "safe")
         if self.reward_shaping and self.shield != "safe":
             raise ValueError("DDPGConfig.reward_shaping needs shield = 'safe'")
+        if self.actor not in ACTORS:
+            raise ValueError(f"DDPGConfig.actor = {self.actor!r}; allowed: {', '.join(ACTORS)}")
+        if self.actor == "user-set" and self.observation != "general":
+            raise ValueError("DDPGConfig.actor = 'user-set' reads the 'general' observation only")
+        if self.power_action not in POWER_ACTIONS:
+            raise ValueError(
+                f"DDPGConfig.power_action = {self.power_action!r}; allowed: "
+                f"{', '.join(POWER_ACTIONS)}"
+            )
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(
+                f"DDPGConfig.observation = {self.observation!r}; allowed: {', '.join(OBSERVATIONS)}"
+            )
         if self.backward not in BACKWARDS:
             raise ValueError(f"DDPGConfig.backward = {self.backward!r}; allowed: {BACKWARDS}")
         object.__setattr__(self, "hidden_sizes", tuple(int(n) for n in self.hidden_sizes))
@@ -171,7 +195,7 @@ class DDPGAgent:
         self.config = config
         self.device = torch.device(config.device)
         sizes = (observation_size, action_size, config.hidden_sizes, config.backward)
-        self.actor = make_actor(*sizes).to(self.device)
+        self.actor = make_actor(*sizes, architecture=config.actor).to(self.device)
         self.critic = Critic(*sizes).to(self.device)
         # Algorithm 1: theta^mu' <- theta^mu, theta^Q' <- theta^Q.
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)

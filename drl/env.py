@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -39,12 +40,16 @@ from solvers.safety import LocalTail, local_tail, local_tail_cost, shield_decisi
 __all__ = [
     "DEFAULT_MAX_SLOTS",
     "ENV_ID",
+    "OBSERVATIONS",
+    "POWER_ACTIONS",
     "SHIELDS",
     "SILENCE_THRESHOLD",
     "ActionLayout",
+    "GeneralObservationLayout",
     "ObservationLayout",
     "UavMecEnv",
     "action_size",
+    "observation_layout",
     "observation_size",
 ]
 
@@ -70,6 +75,10 @@ SILENCE_THRESHOLD = 0.1
 POSITION_EXPANSION = (0, 1, 2, 0, 1, 2, 0, 1)
 ENERGY_EXPANSION = 5
 
+# How a power action above the silence threshold t becomes a power (see `UavMecEnv`): a P_max,
+# the paper's, or (a - t) / (1 - t) P_max, which gives every power in (0, P_max] an action.
+POWER_ACTIONS = ("paper", "shifted")
+
 # The UAV's own decisions, first in the action, each scaled to its range in `UavMecEnv`.
 MOTION_ACTIONS = ("speed", "polar_angle", "azimuth")
 
@@ -93,6 +102,7 @@ class ObservationLayout:
     size: int
     """Entries in all, 2K + 13."""
 
+    NAME: ClassVar[str] = "paper"
     UAV_ENTRIES: ClassVar[int] = len(POSITION_EXPANSION) + ENERGY_EXPANSION
     """Entries before the users' (13)."""
 
@@ -134,9 +144,82 @@ class ActionLayout:
         return cls(motion, power, cpu, cpu.stop)
 
 
-def observation_size(num_users: int) -> int:
-    """Entries of the observation, 2K + 13 (the actor's input)."""
-    return ObservationLayout.of(num_users).size
+@dataclass(frozen=True)
+class GeneralObservationLayout:
+    """The layout-aware observation ("general") for K users: where each part lies.
+
+    Everything a plan depends on that the paper's observation leaves out, relative to the UAV,
+    so that one policy can fly any layout: the users, the eavesdropper's disk and the jammer as
+    seen from the UAV, the UAV's place in its flight box, and the time left. The scales are in
+    `UavMecEnv`'s table; every entry lies in [-1, 1].
+    """
+
+    users: slice
+    """(x_k - x) / X_max, (y_k - y) / Y_max for each user in turn (user 1's pair first)."""
+    uav: slice
+    """x / X_max, y / Y_max, (z - Z_min) / (Z_max - Z_min)."""
+    eavesdropper: slice
+    """(x_E - x) / X_max, (y_E - y) / Y_max of the disk's centre, and its radius / X_max."""
+    jammer: slice
+    """(x_J - x) / X_max, (y_J - y) / Y_max."""
+    time_left: slice
+    """1 - n / `max_slots`: the share of the episode's time limit still ahead."""
+    energy: slice
+    """E_S(n) / E_S^max, the UAV's energy left."""
+    secrecy: slice
+    """R^sec_k of the slot just played / R^sec_max, one per user."""
+    remaining: slice
+    """L_k(n) / L_k(0), one per user."""
+    size: int
+    """Entries in all, 4K + 10."""
+
+    NAME: ClassVar[str] = "general"
+    FIXED_ENTRIES: ClassVar[int] = 10
+    """Entries that are not per user: the UAV's 3, the eavesdropper's 3, the jammer's 2, time
+    and energy."""
+
+    @classmethod
+    def of(cls, num_users: int) -> GeneralObservationLayout:
+        users = slice(0, 2 * num_users)
+        uav = slice(users.stop, users.stop + 3)
+        eavesdropper = slice(uav.stop, uav.stop + 3)
+        jammer = slice(eavesdropper.stop, eavesdropper.stop + 2)
+        time_left = slice(jammer.stop, jammer.stop + 1)
+        energy = slice(time_left.stop, time_left.stop + 1)
+        secrecy = slice(energy.stop, energy.stop + num_users)
+        remaining = slice(secrecy.stop, secrecy.stop + num_users)
+        return cls(users, uav, eavesdropper, jammer, time_left, energy, secrecy, remaining,
+                   remaining.stop)  # fmt: skip
+
+    @classmethod
+    def num_users(cls, size: int) -> int:
+        """K of an observation with `size` entries; ValueError if no K gives that size."""
+        num_users, odd = divmod(size - cls.FIXED_ENTRIES, 4)
+        if num_users < 1 or odd:
+            raise ValueError(f"no number of users gives a general observation of {size} entries")
+        return num_users
+
+
+# The observations an environment can give, by name: the paper's (the default, which its
+# agent and shipped runs use) and the layout-aware one of the general policy.
+OBSERVATIONS = {"paper": ObservationLayout, "general": GeneralObservationLayout}
+
+
+def observation_layout(num_users: int, observation: str = "paper"):
+    """The layout of the observation named `observation` for K users."""
+    try:
+        kind = OBSERVATIONS[observation]
+    except KeyError:
+        raise ValueError(
+            f"observation = {observation!r}; allowed: {', '.join(OBSERVATIONS)}"
+        ) from None
+    return kind.of(num_users)
+
+
+def observation_size(num_users: int, observation: str = "paper") -> int:
+    """Entries of the observation (the actor's input): 2K + 13 for the paper's, 4K + 10 for
+    the general one."""
+    return observation_layout(num_users, observation).size
 
 
 def action_size(num_users: int) -> int:
@@ -175,6 +258,23 @@ class UavMecEnv(gym.Env):
     R^sec_max is `peak_secrecy_rate_bps`; every entry is clipped to [0, 1] (only the energy can
     leave it, by going negative in the last slot).
 
+    ## Observation "general", Box(-1, 1, (4K + 10,), float32), sliced by `GeneralObservationLayout`
+
+    | entries        | value                                        | normalised by        |
+    |----------------|----------------------------------------------|----------------------|
+    | 0 .. 2K-1      | x_k - x, y_k - y for each user in turn        | X_max, Y_max         |
+    | 2K .. 2K+2     | x, y, z - Z_min                              | X_max, Y_max, Z_max - Z_min |
+    | 2K+3 .. 2K+5   | x_E - x, y_E - y of the disk's centre; r_E    | X_max, Y_max; X_max  |
+    | 2K+6 .. 2K+7   | x_J - x, y_J - y                             | X_max, Y_max         |
+    | 2K+8           | slots left before the time limit, N_max - n  | N_max (`max_slots`)  |
+    | 2K+9           | E_S(n), the UAV's energy left                | E_S^max              |
+    | 2K+10 .. 3K+9  | R^sec_k of the slot just played (0 at reset) | R^sec_max            |
+    | 3K+10 .. 4K+9  | L_k(n), the data still to compute            | L_k(0)               |
+
+    Every entry is clipped to [-1, 1]; relative positions lie in it by construction (the users,
+    the disk's centre and the jammer are in the area; a scenario that puts one outside is
+    clipped at the area's width from the UAV).
+
     ## Action, Box(0, 1, (3 + 2K,), float32), sliced by `ActionLayout`
 
     | entries       | decision                        | scaled to            |
@@ -184,6 +284,10 @@ class UavMecEnv(gym.Env):
     | 2             | azimuth phi(n) from +x          | [0, 2 pi]            |
     | 3 .. 2+K      | transmit power p_k(n)           | [0, P_max]; 0 below `silence_threshold` |
     | 3+K .. 2+2K   | CPU frequency f_k(n)            | [0, F_max]           |
+
+    With ``power_action="shifted"`` the power entries above the threshold t scale to
+    (a - t) / (1 - t) P_max instead of a P_max: every power in (0, P_max] then has an action, so
+    an expert's plan replays exactly, and silence keeps a dead zone of width t.
 
     The UAV moves by eq. (x0)-(z0) (`model.geometry.spherical_step_m`) and is then projected onto
     its flight box [0, X_max] x [0, Y_max] x [Z_min, Z_max]: a step that would leave the altitude
@@ -227,6 +331,9 @@ class UavMecEnv(gym.Env):
         The time limit of an episode (see `DEFAULT_MAX_SLOTS`).
     silence_threshold : float
         Power actions below it are silence (see `SILENCE_THRESHOLD`).
+    power_action : {"paper", "shifted"}
+        How a power action above the threshold scales (see the action table): a P_max (the
+        paper's), or (a - t) / (1 - t) P_max.
     shield : {"safe", "none"}
         "safe" (the default): the safety layer of `solvers.safety` between the scaled action and
         the model, and a mission that ends with a local tail where the next slot would overspend
@@ -242,6 +349,8 @@ class UavMecEnv(gym.Env):
     shaping_discount : float, optional
         With the layer, add the potential-based shaping gamma Phi(s') - Phi(s), Phi = -(the cost
         of finishing locally, `solvers.safety.local_tail_cost`), with this gamma; off by default.
+    observation : {"paper", "general"}
+        The paper's observation (the default) or the layout-aware one of `OBSERVATIONS`.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -254,9 +363,11 @@ class UavMecEnv(gym.Env):
         random_layout: bool = False,
         max_slots: int = DEFAULT_MAX_SLOTS,
         silence_threshold: float = SILENCE_THRESHOLD,
+        power_action: str = "paper",
         shield: str = "safe",
         intervention_penalty: float = 0.0,
         shaping_discount: float | None = None,
+        observation: str = "paper",
         render_mode: str | None = None,
     ) -> None:
         if shield not in SHIELDS:
@@ -275,11 +386,16 @@ class UavMecEnv(gym.Env):
             raise ValueError(f"max_slots = {max_slots!r}; allowed: an integer >= 1")
         if not 0.0 <= silence_threshold < 1.0:
             raise ValueError(f"silence_threshold = {silence_threshold!r}; allowed: [0, 1)")
+        if power_action not in POWER_ACTIONS:
+            raise ValueError(
+                f"power_action = {power_action!r}; allowed: {', '.join(POWER_ACTIONS)}"
+            )
         self.scenario = Scenario() if scenario is None else scenario
         self.scheme = check_scheme(scheme)
         self.random_layout = bool(random_layout)
         self.max_slots = int(max_slots)
         self.silence_threshold = float(silence_threshold)
+        self.power_action = power_action
         self.shield = shield
         self.intervention_penalty = float(intervention_penalty)
         self.shaping_discount = shaping_discount
@@ -287,9 +403,11 @@ class UavMecEnv(gym.Env):
 
         s = self.scenario
         k = s.num_users
-        self.observation_layout = ObservationLayout.of(k)
+        self.observation = observation
+        self.observation_layout = observation_layout(k, observation)
         self.action_layout = ActionLayout.of(k)
-        self.observation_space = spaces.Box(0.0, 1.0, (self.observation_layout.size,), np.float32)
+        low = -1.0 if observation == "general" else 0.0
+        self.observation_space = spaces.Box(low, 1.0, (self.observation_layout.size,), np.float32)
         self.action_space = spaces.Box(0.0, 1.0, (self.action_layout.size,), np.float32)
 
         # Action scaling of Section III-B: multiply by (V_max, pi, 2 pi, P_max, F_max).
@@ -298,6 +416,7 @@ class UavMecEnv(gym.Env):
         self._motion_scale = np.array([s.max_speed_mps, math.pi, 2.0 * math.pi])
         self._box_low = np.array([0.0, 0.0, s.min_altitude_m])
         self._box_high = np.array([s.area_m[0], s.area_m[1], s.max_altitude_m])
+        self._box_span = self._box_high - self._box_low
         # Observation normalisers of Section III-B.
         self._position_scale = np.array([s.area_m[0], s.area_m[1], s.max_altitude_m])
         self._secrecy_scale = peak_secrecy_rate_bps(s, self.scheme)
@@ -347,10 +466,7 @@ class UavMecEnv(gym.Env):
             raise ValueError(f"action = {a!r} has non-finite entries; allowed: numbers in [0, 1]")
         a = np.clip(a, 0.0, 1.0)
         speed, polar, azimuth = a[slices.motion] * self._motion_scale
-        power_action = a[slices.power]
-        tx_power_w = np.where(
-            power_action < self.silence_threshold, 0.0, power_action * self._power_scale
-        )
+        tx_power_w = self._power_of(a[slices.power])
         cpu_hz = a[slices.cpu] * self._cpu_scale
 
         state = self._state
@@ -478,6 +594,43 @@ class UavMecEnv(gym.Env):
         observation = self._observation(self._state, secrecy)
         return observation, reward, terminated, False, info
 
+    @property
+    def uav_position_m(self) -> np.ndarray:
+        """q_S(n), the UAV's position now (a copy). [m]"""
+        if self._state is None:
+            raise RuntimeError("call reset() first")
+        return self._state.position_m.copy()
+
+    def action_of(self, next_position_m, tx_power_w, cpu_hz) -> np.ndarray:
+        """The action in [0, 1] that plays this slot's decision from the UAV's position now: the
+        inverse of the action scaling (an expert's plan as actions).
+
+        One-to-one but where the scaling is not: a step of length 0 has no angles (both are 0
+        here), with the paper's `power_action` a power below `silence_threshold` of P_max is
+        played as silence (the "shifted" one gives every power an action), and a decision
+        outside the ranges (a step longer than V_max delta_t, a power above P_max) is clipped to
+        them. Powers are rounded up to float32, so that a power raised to exactly the least
+        secure one stays secure.
+        """
+        if self._state is None:
+            raise RuntimeError("call reset() before action_of()")
+        decision = types.SimpleNamespace(
+            next_position_m=np.asarray(next_position_m, dtype=float),
+            tx_power_w=np.asarray(tx_power_w, dtype=float),
+            cpu_hz=np.asarray(cpu_hz, dtype=float),
+        )
+        return self._action_of(
+            self._state.position_m, decision, np.zeros(self.action_layout.size, np.float32)
+        )
+
+    def _power_of(self, power_action: np.ndarray) -> np.ndarray:
+        """p_k(n) of power actions in [0, 1]: the action table's scaling. [W]"""
+        t = self.silence_threshold
+        if self.power_action == "shifted":
+            share = (power_action - t) * (1.0 / (1.0 - t))
+            return np.where(power_action < t, 0.0, share * self._power_scale)
+        return np.where(power_action < t, 0.0, power_action * self._power_scale)
+
     def _action_of(self, position_m, decision, proposed) -> np.ndarray:
         """The action in [0, 1] that plays `decision` (the layer's output) from `position_m`:
         the inverse of the action scaling, the proposed angles kept for a step of length 0."""
@@ -491,8 +644,12 @@ class UavMecEnv(gym.Env):
         else:
             executed[slices.motion] = np.array([speed, polar, azimuth]) / self._motion_scale
         # Rounded up to float32: a power raised to exactly the least secure one stays secure.
-        power = (decision.tx_power_w / self._power_scale).astype(np.float32)
-        short = power.astype(float) * self._power_scale < decision.tx_power_w
+        share = decision.tx_power_w / self._power_scale
+        if self.power_action == "shifted":
+            t = self.silence_threshold
+            share = np.where(decision.tx_power_w > 0.0, t + (1.0 - t) * share, 0.0)
+        power = share.astype(np.float32)
+        short = self._power_of(power.astype(float)) < decision.tx_power_w
         executed[slices.power] = np.where(short, np.nextafter(power, np.float32(2.0)), power)
         executed[slices.cpu] = decision.cpu_hz / self._cpu_scale
         return np.clip(executed, 0.0, 1.0, out=executed)
@@ -527,6 +684,8 @@ class UavMecEnv(gym.Env):
 
     # --- helpers ------------------------------------------------------------------------------
     def _observation(self, state: SlotState, secrecy_rate_bps) -> np.ndarray:
+        if self.observation == "general":
+            return self._general_observation(state, secrecy_rate_bps)
         s = self.episode_scenario
         slices = self.observation_layout
         position = state.position_m / self._position_scale
@@ -537,6 +696,22 @@ class UavMecEnv(gym.Env):
         observation[slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
         observation[slices.remaining] = state.remaining_bits / s.task_bits
         return np.clip(observation, 0.0, 1.0, out=observation)
+
+    def _general_observation(self, state: SlotState, secrecy_rate_bps) -> np.ndarray:
+        s = self.episode_scenario
+        slices = self.observation_layout
+        xy = state.position_m[:2]
+        area = self._position_scale[:2]
+        observation = np.empty(slices.size, dtype=np.float32)
+        observation[slices.users] = ((self._layout.users_xy_m - xy) / area).ravel()
+        observation[slices.uav] = (state.position_m - self._box_low) / self._box_span
+        observation[slices.eavesdropper] = [*((s.eve_centre - xy) / area), s.eve_radius_m / area[0]]
+        observation[slices.jammer] = (s.jammer_xy - xy) / area
+        observation[slices.time_left] = (self.max_slots - self._slot) / self.max_slots
+        observation[slices.energy] = state.uav_energy_left_j / s.uav_energy_budget_j
+        observation[slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
+        observation[slices.remaining] = state.remaining_bits / s.task_bits
+        return np.clip(observation, -1.0, 1.0, out=observation)
 
     def _require_episode(self) -> _EpisodeRecord:
         if self._episode is None or not self._episode.flows:

@@ -24,9 +24,11 @@ import torch
 from torch import nn
 
 __all__ = [
+    "ACTORS",
     "BACKWARDS",
     "MLP",
     "Critic",
+    "UserSetActor",
     "actor_action",
     "flush_denormals",
     "frozen",
@@ -163,11 +165,95 @@ class _ManualBackward(torch.autograd.Function):
         return grad_input, grad_flat, None
 
 
-def make_actor(observation_size: int, action_size: int, hidden_sizes, backward="manual") -> MLP:
-    """mu(s; theta^mu): the state's 2K + 13 entries in, 3 + 2K actions in [0, 1] out (sigmoid)."""
+def make_actor(
+    observation_size: int, action_size: int, hidden_sizes, backward="manual", architecture="mlp"
+) -> nn.Module:
+    """mu(s; theta^mu): the state's entries in, 3 + 2K actions in [0, 1] out (sigmoid); the
+    paper's MLP, or with ``architecture="user-set"`` a `UserSetActor` (its width is the first
+    hidden size)."""
+    if architecture == "user-set":
+        return UserSetActor(observation_size, action_size, hidden_sizes)
+    if architecture != "mlp":
+        raise ValueError(f"architecture = {architecture!r}; allowed: {', '.join(ACTORS)}")
     return MLP(
         [observation_size, *hidden_sizes, action_size], sigmoid_output=True, backward=backward
     )
+
+
+ACTORS = ("mlp", "user-set")
+"""The actor's architecture: the paper's MLP, or `UserSetActor` (the general observation only)."""
+
+
+class UserSetActor(nn.Module):
+    """mu(s) for the general observation, equivariant in the users (Deep Sets, Zaheer et al.
+    2017): the same network reads each user, and renumbering the users renumbers the powers and
+    CPU frequencies and leaves the UAV's step unchanged, for any weights.
+
+    Each user's entries (its position relative to the UAV, last secrecy rate, data left) with the
+    shared ones (the UAV, the eavesdropper, the jammer, time and energy left) go through one
+    encoder; the mean and the maximum of the users' codes summarise the layout; a motion head
+    reads the summary and the shared entries, a user head each user's code with them. Trained
+    by autograd (`backward` is accepted for `make_actor`'s signature only).
+    """
+
+    def __init__(self, observation_size: int, action_size: int, hidden_sizes, backward="autograd"):
+        super().__init__()
+        from drl.env import ActionLayout, GeneralObservationLayout
+
+        k = GeneralObservationLayout.num_users(observation_size)
+        lay, act = GeneralObservationLayout.of(k), ActionLayout.of(k)
+        if act.size != action_size:
+            raise ValueError(f"action_size = {action_size}; K = {k} users need {act.size}")
+        width = int(hidden_sizes[0]) if hidden_sizes else 128
+        self.num_users = k
+        self._sizes = (observation_size, action_size)
+        shared = [lay.uav, lay.eavesdropper, lay.jammer, lay.time_left, lay.energy]
+        self.register_buffer(
+            "shared_index", torch.cat([torch.arange(s.start, s.stop) for s in shared])
+        )
+        users = torch.arange(k)
+        self.register_buffer(
+            "user_index",
+            torch.stack(
+                [lay.users.start + 2 * users, lay.users.start + 2 * users + 1,
+                 lay.secrecy.start + users, lay.remaining.start + users],
+                dim=1,
+            ),
+        )  # fmt: skip
+        n_shared = len(self.shared_index)
+
+        def mlp(*sizes):
+            layers = []
+            for n_in, n_out in itertools.pairwise(sizes):
+                layers += [nn.Linear(n_in, n_out), nn.ReLU()]
+            return nn.Sequential(*layers[:-1])
+
+        self.encoder = mlp(4 + n_shared, width, width, width)
+        self.motion_head = mlp(2 * width + n_shared, width, width, 3)
+        self.user_head = mlp(3 * width + n_shared, width, width, 2)
+
+    @property
+    def input_size(self) -> int:
+        return self._sizes[0]
+
+    @property
+    def output_size(self) -> int:
+        return self._sizes[1]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        batch, k = x.shape[0], self.num_users
+        shared = x[:, self.shared_index]
+        users = x[:, self.user_index]  # (B, K, 4)
+        shared_k = shared.unsqueeze(1).expand(batch, k, shared.shape[1])
+        codes = self.encoder(torch.cat([users, shared_k], dim=2))  # (B, K, W)
+        summary = torch.cat([codes.mean(dim=1), codes.amax(dim=1)], dim=1)
+        motion = self.motion_head(torch.cat([summary, shared], dim=1))
+        per_user = self.user_head(
+            torch.cat([codes, summary.unsqueeze(1).expand(batch, k, summary.shape[1]), shared_k],
+                      dim=2)
+        )  # fmt: skip
+        # The action's order: motion, every user's power, every user's CPU frequency.
+        return torch.sigmoid(torch.cat([motion, per_user[..., 0], per_user[..., 1]], dim=1))
 
 
 class Critic(nn.Module):

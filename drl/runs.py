@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from drl.buffer import ReplayBuffer
 from drl.ddpg import DDPGAgent, DDPGConfig, noise_scale
-from drl.env import ObservationLayout, UavMecEnv, action_size, observation_size
+from drl.env import OBSERVATIONS, UavMecEnv, action_size, observation_size
 from drl.networks import MLP, actor_action, make_actor
 from model.atomic import atomic_path, atomic_write_text
 from model.evaluate import VIOLATION_KINDS, Evaluation
@@ -57,11 +57,13 @@ __all__ = [
     "TrainingDivergedError",
     "TrainingRun",
     "best_greedy_cost",
+    "check_policy_fits",
     "greedy_episode",
     "greedy_plan",
     "load_agent",
     "read_saved",
     "run_settings",
+    "save_policy",
     "train",
 ]
 
@@ -114,9 +116,10 @@ class CsvLog:
     thousand rows take about a millisecond.
     """
 
-    def __init__(self, path, columns) -> None:
+    def __init__(self, path, columns, key: str = "episode") -> None:
         self.path = Path(path)
         self.columns = tuple(columns)
+        self.key = key  # the counter column a resumed run cuts the log back by
         self.rows: list[dict] = []
 
     def load(self, up_to_episode: int) -> None:
@@ -124,7 +127,7 @@ class CsvLog:
         if self.path.exists():
             with open(self.path, newline="", encoding="utf-8") as handle:
                 rows = list(csv.DictReader(handle))
-            self.rows = [row for row in rows if int(row["episode"]) <= up_to_episode]
+            self.rows = [row for row in rows if int(row[self.key]) <= up_to_episode]
         self._write()
 
     def append(self, row: dict) -> None:
@@ -213,9 +216,11 @@ def environment_of(config, scenario: Scenario, scheme: str, *, random_layout=Fal
         random_layout=random_layout,
         max_slots=config.max_slots,
         silence_threshold=config.silence_threshold,
+        power_action=config.power_action,
         shield=config.shield,
         intervention_penalty=config.intervention_penalty,
         shaping_discount=config.gamma if config.reward_shaping else None,
+        observation=config.observation,
     )
 
 
@@ -303,10 +308,11 @@ def train(
     noise_seed, replay_seed, env_seed = np.random.SeedSequence(config.seed).spawn(3)
     noise_rng = np.random.default_rng(noise_seed)
     env.np_random = np.random.default_rng(env_seed)
-    agent = DDPGAgent(observation_size(k), action_size(k), config)
+    inputs = observation_size(k, config.observation)
+    agent = DDPGAgent(inputs, action_size(k), config)
     buffer = ReplayBuffer(
         config.buffer_size,
-        observation_size(k),
+        inputs,
         action_size(k),
         np.random.default_rng(replay_seed),
         config.device,
@@ -493,6 +499,24 @@ def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config) 
         torch.save({**common, "actor": agent.actor.state_dict()}, temporary)
 
 
+def save_policy(path: Path, actor: MLP, scenario: Scenario, scheme: str, config: DDPGConfig,
+                episodes: int) -> None:  # fmt: skip
+    """Write a ``policy.pt`` that `load_agent` reads (the actor and what it acts with),
+    atomically; a cloned actor is saved with ``episodes = 0`` (no RL episode behind it)."""
+    saved = {
+        "format": CHECKPOINT_FORMAT,
+        "scenario": scenario.to_dict(),
+        "scheme": scheme,
+        "config": config.to_dict(),
+        "episodes": episodes,
+        "steps": 0,
+        "wall_time_s": 0.0,
+        "actor": actor.state_dict(),
+    }
+    with atomic_path(path) as temporary:
+        torch.save(saved, temporary)
+
+
 def _keep_best_policy(out: Path) -> None:
     """The policy just saved is the best so far: copy it to best_policy.pt, atomically."""
     with atomic_path(out / BEST_POLICY_FILE) as temporary:
@@ -596,7 +620,10 @@ def load_agent(path, device: str = "cpu", *, best: bool = False) -> TrainedAgent
     config = dataclasses.replace(DDPGConfig.from_dict(saved["config"]), device=device)
     scenario = Scenario(**saved["scenario"])
     k = scenario.num_users
-    actor = make_actor(observation_size(k), action_size(k), config.hidden_sizes).to(device)
+    inputs = observation_size(k, config.observation)
+    actor = make_actor(inputs, action_size(k), config.hidden_sizes, architecture=config.actor).to(
+        device
+    )
     # policy.pt holds the actor alone; checkpoint.pt holds it among the agent's networks.
     actor.load_state_dict(saved["actor"] if "actor" in saved else saved["agent"]["actor"])
     actor.requires_grad_(False)
@@ -637,12 +664,7 @@ def greedy_episode(
         scheme = agent.scheme if scheme is None else scheme
     elif scenario is None or scheme is None:
         raise ValueError("greedy_episode of an agent in training needs its scenario and scheme")
-    expected = agent.actor.input_size
-    if observation_size(scenario.num_users) != expected:
-        raise ValueError(
-            f"the agent was trained for {ObservationLayout.num_users(expected)} users; the "
-            f"scenario has K = {scenario.num_users}"
-        )
+    check_policy_fits(agent, scenario)
     env = environment_of(agent.config, scenario, scheme)
     options = None if users_xy_m is None else {"users_xy_m": users_xy_m}
     observation, _ = env.reset(options=options)
@@ -655,6 +677,28 @@ def greedy_episode(
     return GreedyEpisode(
         env.export_plan(), env.episode_evaluation(), env.episode_scenario, terminated, steps
     )
+
+
+def check_policy_fits(agent, scenario: Scenario) -> None:
+    """ValueError naming both where `agent` cannot act in `scenario`: another number of users
+    than it was trained for, or an actor whose input is not its observation's."""
+    observation = agent.config.observation
+    layout_kind = OBSERVATIONS[observation]
+    inputs = agent.actor.input_size
+    try:
+        trained_k = layout_kind.num_users(inputs)
+    except ValueError:
+        raise ValueError(
+            f"the actor takes {inputs} inputs, which no number of users gives for the "
+            f"{observation!r} observation it was configured with"
+        ) from None
+    if trained_k != scenario.num_users:
+        raise ValueError(
+            f"the agent was trained for K = {trained_k} users with the {observation!r} "
+            f"observation ({inputs} inputs); the scenario has K = {scenario.num_users}, whose "
+            f"{observation!r} observation has {observation_size(scenario.num_users, observation)}"
+            " entries"
+        )
 
 
 def greedy_plan(

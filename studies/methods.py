@@ -10,9 +10,12 @@ dependency, its settings per preset); the compare's grid, `studies.presets.metho
 `require_methods` and the CLI's ``--methods`` are built from `METHODS`, the registry. A researcher
 adds a method from their own code with `register_method` (see the README's "Adding a method").
 
-`solve_time_s` is the time a method needs before its first decision (an optimiser's solve, an
-agent's training); `decision_time_us` is the time per slot decision when the plan is executed
-online (a policy's forward pass), and empty (NaN) for methods that hand over a precomputed plan.
+`solve_time_s` is the time a method needs for a plan on the cell's layout (an optimiser's solve,
+an agent's training on that layout, the general policy's decisions over the whole mission);
+`training_time_s` is one-off training that serves every layout (the general policy's), paid
+before any cell and not again, and empty (NaN) for every other method; `decision_time_us` is the
+time per slot decision when the plan is executed online (a policy's forward pass), and empty
+(NaN) for methods that hand over a precomputed plan.
 
 A method that finds no plan at all (`NoFeasiblePlanError`, e.g. SCA/BCD without a feasible
 start) is a result, not a crash of the study: its row has ``feasible = False``, empty metrics,
@@ -82,6 +85,7 @@ class MethodRun:
     solve_time_s: float
     decision_time_us: float = math.nan
     files: dict[str, str] = field(default_factory=dict)  # e.g. a training log as CSV text
+    training_time_s: float = math.nan  # one-off training behind a policy for any layout
 
 
 MethodFunction = Callable[[Scenario, str, int, dict], MethodRun]
@@ -436,6 +440,77 @@ def _ddpg_shipped(runs_subdir: str) -> MethodFunction:
     return run
 
 
+def _general_policy(scheme: str, settings: dict):
+    """The shipped general policy of `scheme` (``runs/general/<scheme>``: its best policy) and
+    the one-off training time its log recorded."""
+    from drl import BEST_POLICY_FILE, POLICY_FILE, load_agent
+
+    run_dir = Path(settings.get("runs_dir", SHIPPED_RUNS / "general")) / scheme
+    path = run_dir / BEST_POLICY_FILE
+    if not path.exists():
+        path = run_dir / POLICY_FILE
+    if not path.exists():
+        raise NoPlanError(
+            f"{run_dir} holds no general policy; runs/general/train.sh {scheme} trains it"
+        )
+    agent = load_agent(path)
+    if agent.config.observation != "general":
+        raise ValueError(
+            f"{path} is not a general policy (it observes {agent.config.observation!r})"
+        )
+    training_s = math.nan
+    log = run_dir / "log.csv"
+    if log.exists():
+        training_s = float(pd.read_csv(log)["wall_time_s"].iloc[-1])
+    return agent, training_s
+
+
+def _general_plan(scenario: Scenario, scheme: str, settings: dict):
+    """The general policy's greedy plan on the cell's layout: (plan, seconds, decision us,
+    training s). No training in the cell: its time to a plan is its decisions."""
+    from drl import greedy_episode
+    from drl.runs import check_policy_fits
+
+    with _one_torch_thread():
+        agent, training_s = _general_policy(scheme, settings)
+        try:
+            check_policy_fits(agent, scenario)
+        except ValueError as error:
+            raise NoPlanError(str(error)) from None
+        start = time.perf_counter()
+        episode = greedy_episode(agent, scenario, scheme)
+        plan_s = time.perf_counter() - start
+        first = np.zeros(agent.actor.input_size, dtype=np.float32)
+        decision_us = _decision_time_us(agent.greedy_action, first)
+    return episode.plan, plan_s, decision_us, training_s
+
+
+def _general(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    """The shipped general policy, zero-shot on the cell's layout."""
+    plan, plan_s, decision_us, training_s = _general_plan(scenario, scheme, settings)
+    return MethodRun(plan, plan_s, decision_us, training_time_s=training_s)
+
+
+def _general_then_sca(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
+    """The general policy's plan (feasible by the safety layer) polished by SCA/BCD with a
+    budget of `max_iter` rounds; its time to a plan is both."""
+    from solvers.sca import SCASettings, optimize
+
+    polish = {k: v for k, v in settings.items() if k in _POLISH_SETTINGS}
+    learner = {k: v for k, v in settings.items() if k not in _POLISH_SETTINGS}
+    plan, plan_s, decision_us, training_s = _general_plan(scenario, scheme, learner)
+    result = optimize(scenario, scheme, SCASettings(seed=seed, **polish), start=plan)
+    history = io.StringIO()
+    result.history_frame().to_csv(history, index=False)
+    return MethodRun(
+        result.plan,
+        plan_s + result.timings.total_s,
+        decision_us,
+        files={"history.csv": history.getvalue()},
+        training_time_s=training_s,
+    )
+
+
 # --- stable-baselines3 peers ------------------------------------------------------------------
 # Shared with the DDPG agent so that only the algorithm differs: the environment, the networks
 # (DDPGConfig.hidden_sizes, Section IV-A), the discount and the number of environment steps; the
@@ -627,6 +702,16 @@ register_method(
         paper_layout_only=True,
     )
 )
+register_method(MethodSpec(name="general", run=_general, seeded=False, in_compare=False))
+register_method(
+    MethodSpec(
+        name="general+sca",
+        run=_general_then_sca,
+        settings=_per_preset({"max_iter": 1}, {"max_iter": 4}, {"max_iter": 8}),
+        seeded=False,
+        in_compare=False,
+    )
+)
 register_method(
     MethodSpec(
         name="td3",
@@ -689,7 +774,8 @@ def _no_plan_row(reason: str, solve_time_s: float) -> dict:
     for kind in VIOLATION_KINDS:
         row[f"violations_{kind}"] = math.nan
     row.update(feasible=False, num_slots=math.nan)
-    row.update(solve_time_s=solve_time_s, decision_time_us=math.nan, no_plan=reason)
+    row.update(solve_time_s=solve_time_s, decision_time_us=math.nan, training_time_s=math.nan,
+               no_plan=reason)  # fmt: skip
     return row
 
 
@@ -716,6 +802,7 @@ def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
     row.update(evaluation_row(evaluation))
     row["solve_time_s"] = run.solve_time_s
     row["decision_time_us"] = run.decision_time_us
+    row["training_time_s"] = run.training_time_s
     row["no_plan"] = ""
     buffer = io.StringIO()
     run.plan.to_frame().to_csv(buffer, index=False)

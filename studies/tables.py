@@ -20,6 +20,7 @@ SUMMARY_METRICS = (
     "uav_energy_J",
     "solve_time_s",
     "decision_time_us",
+    "training_time_s",
 )
 
 

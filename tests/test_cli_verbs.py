@@ -46,6 +46,8 @@ RUN_ELSEWHERE = {
     "rollout": ("test_ddpg.py", "test_cli_train_resume_and_rollout"),
     "bound": ("test_bound_studies.py", "test_cli_bound_prints_the_bound_and_its_parts"),
     "optimize": ("test_sca_cli.py", "test_optimize_writes_a_feasible_plan_and_its_history"),
+    "dataset build": ("test_general_data.py", "test_cli_builds_a_dataset_and_clones_it"),
+    "general train": ("test_general_data.py", "test_cli_builds_a_dataset_and_clones_it"),
 }
 # Verbs run end to end here: verb -> test function of this file.
 RUN_HERE = {

@@ -352,7 +352,7 @@ def test_load_agent_from_a_policy_a_checkpoint_or_a_run(small, tmp_path):
         assert_array_equal(plan.positions_m, plans[0].positions_m)
     agent = load_agent(tmp_path)
     assert (agent.scheme, agent.episodes, agent.scenario) == ("tdma", 2, small)
-    with pytest.raises(ValueError, match="trained for 2 users"):
+    with pytest.raises(ValueError, match="trained for K = 2 users"):
         greedy_plan(agent, dataclasses.replace(small, num_users=1, users_xy_m=((1.0, 1.0),)))
     with pytest.raises(ValueError, match="scenario and scheme"):
         greedy_plan(DDPGAgent(17, 7, DDPGConfig()))

@@ -1,12 +1,15 @@
 """drl/env.py beyond tests/test_env.py and tests/test_env_shield.py: what mutation testing found
 unpinned (docs/mutation.md)."""
 
+import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose, assert_array_equal
 
-from drl.env import ObservationLayout, UavMecEnv
+from drl.env import GeneralObservationLayout, ObservationLayout, UavMecEnv, observation_layout
 
 
 @pytest.mark.parametrize(
@@ -95,3 +98,231 @@ def test_the_slot_counter_in_info_counts_from_zero(scenario):
         env = UavMecEnv(scenario, shield=shield)
         env.reset()
         assert [env.step(_action(env))[4]["slot"] for _ in range(3)] == [0, 1, 2]
+
+
+# --- the second run (the general observation, the shifted power scaling, action_of) -----------
+def _refused(error, message):
+    # The whole message, anchored: a mangled message is a different message.
+    return pytest.raises(error, match=f"^{re.escape(message)}$")
+
+
+def test_refusals_name_the_setting_and_what_is_allowed(scenario):
+    with _refused(ValueError, "observation = 'layout'; allowed: paper, general"):
+        observation_layout(5, "layout")
+    with _refused(ValueError, "power_action = 'linear'; allowed: paper, shifted"):
+        UavMecEnv(scenario, power_action="linear")
+    with _refused(ValueError, "shaping_discount: the shaping's potential needs shield='safe'"):
+        UavMecEnv(scenario, shield="none", shaping_discount=0.9)
+    env = UavMecEnv(scenario)
+    with _refused(RuntimeError, "call reset() before step()"):
+        env.step(_action(env))
+    with _refused(RuntimeError, "call reset() before action_of()"):
+        env.action_of(np.zeros(3), np.zeros(5), np.zeros(5))
+    # Before any reset as after a reset with no slot played.
+    with _refused(RuntimeError, "no slot played since reset(): nothing to export"):
+        env.export_plan()
+    env.reset()
+    with _refused(RuntimeError, "no slot played since reset(): nothing to export"):
+        env.export_plan()
+    bad = _action(env, speed=math.nan)
+    with pytest.raises(ValueError, match=r"has non-finite entries; allowed: numbers in \[0, 1\]$"):
+        env.step(bad)
+
+
+def test_the_default_observation_is_the_papers(scenario):
+    assert observation_layout(3) == ObservationLayout.of(3)
+    # Until the first reset the episode is played on the scenario itself.
+    env = UavMecEnv(scenario)
+    assert env.episode_scenario is scenario
+
+
+def test_the_general_observation_space_is_the_box_minus_one_one(scenario):
+    space = UavMecEnv(scenario, observation="general").observation_space
+    assert (space.low == -1.0).all() and (space.high == 1.0).all()
+
+
+# A non-square area (X_max = 360 m, Y_max = 500 m) with the UAV above Z_min, 5 m from the area's
+# +x edge: each entry's normaliser is told apart from the other axis's.
+NARROW = {"area_m": (360.0, 500.0), "uav_start_m": (355.0, 250.0, 125.0)}
+
+
+def test_each_axis_is_normalised_by_its_own_extent(scenario):
+    narrow = dataclasses.replace(scenario, **NARROW)
+    general = UavMecEnv(narrow, observation="general").reset()[0]
+    lay = GeneralObservationLayout.of(5)
+    users = np.asarray(narrow.users_xy_m)
+    assert_allclose(general[lay.users][0::2], (users[:, 0] - 355.0) / 360.0, rtol=1e-6)
+    assert_allclose(general[lay.users][1::2], (users[:, 1] - 250.0) / 500.0, rtol=1e-6)
+    # z - Z_min over Z_max - Z_min = 25 / 50; the disk's radius over X_max.
+    assert_allclose(general[lay.uav], [355 / 360, 250 / 500, 0.5], rtol=1e-6)
+    assert_allclose(general[lay.eavesdropper], [-65 / 360, -100 / 500, 25 / 360], rtol=1e-6)
+    assert_allclose(general[lay.jammer], [-55 / 360, 0.0], rtol=1e-6, atol=1e-7)
+    paper = UavMecEnv(narrow).reset()[0]
+    assert_allclose(paper[:3], [355 / 360, 250 / 500, 125 / 150], rtol=1e-6)
+    # The flight box ends at X_max = 360 m: a 10 m step in +x stops there.
+    env = UavMecEnv(narrow, shield="none")
+    env.reset()
+    info = env.step(_action(env, speed=1.0, polar=0.5, azimuth=0.0, power=0.0))[4]
+    assert info["clipped_area"] and env.uav_position_m[0] == 360.0
+
+
+def test_the_general_observation_shares_the_papers_own_state_entries(scenario):
+    # E_S / E_S^max, R^sec / R^sec_max and L_k / L_k(0) are the same numbers in both observations.
+    observations = []
+    for observation in ("paper", "general"):
+        env = UavMecEnv(scenario, shield="none", observation=observation)
+        env.reset()
+        observations.append(env.step(_action(env, speed=0.0, power=1.0, cpu=0.5))[0])
+    paper, general = observations
+    lay, general_lay = ObservationLayout.of(5), GeneralObservationLayout.of(5)
+    assert 0.0 < paper[lay.energy][0] < 1.0
+    assert ((paper[lay.secrecy] > 0.0) & (paper[lay.secrecy] < 1.0)).any()
+    assert ((paper[lay.remaining] > 0.0) & (paper[lay.remaining] < 1.0)).all()
+    assert general[general_lay.energy][0] == paper[lay.energy][0]
+    assert_array_equal(general[general_lay.secrecy], paper[lay.secrecy])
+    assert_array_equal(general[general_lay.remaining], paper[lay.remaining])
+
+
+@pytest.mark.parametrize(
+    ("uav_start_m", "jammer_xy_m", "clipped"),
+    # The jammer 530 m ahead of the UAV, or 520 m behind it: 1.06 or -1.04 area widths.
+    [((0.0, 250.0, 100.0), (530.0, 250.0), 1.0), ((480.0, 250.0, 100.0), (-40.0, 250.0), -1.0)],
+)
+def test_a_general_entry_outside_minus_one_one_is_clipped(scenario, uav_start_m, jammer_xy_m,
+                                                          clipped):  # fmt: skip
+    far = dataclasses.replace(scenario, uav_start_m=uav_start_m, jammer_xy_m=jammer_xy_m)
+    env = UavMecEnv(far, observation="general")
+    observation = env.reset()[0]
+    assert observation[GeneralObservationLayout.of(5).jammer][0] == clipped
+    assert env.observation_space.contains(observation)
+
+
+def test_a_power_action_at_the_threshold_is_not_silence(scenario):
+    # MODEL.md rule 2: silence is below the threshold; 0.25 is exact in float32 and float64.
+    env = UavMecEnv(scenario, shield="none", silence_threshold=0.25)
+    env.reset()
+    env.step(_action(env, power=0.25))
+    assert_array_equal(env.export_plan().tx_power_w[0], 0.25 * scenario.max_tx_power_w)
+
+
+def test_action_of_gives_exact_actions_where_they_exist(scenario):
+    # 0.05 W / 0.1 W = 0.5 exactly: no rounding up. A silent user's action is 0 exactly in the
+    # shifted scaling too (t would play float32(0.1) -> 1.7e-10 W, not silence).
+    half, silent = np.full(5, 0.05), np.zeros(5)
+    env = UavMecEnv(scenario, shield="none")
+    env.reset()
+    here = env.uav_position_m
+    assert_array_equal(env.action_of(here, half, silent)[env.action_layout.power], 0.5)
+    shifted = UavMecEnv(scenario, shield="none", power_action="shifted")
+    shifted.reset()
+    action = shifted.action_of(here, silent, silent)
+    assert_array_equal(action, 0.0)  # no step: angles 0; silence; CPU 0
+    shifted.step(action)
+    assert_array_equal(shifted.export_plan().tx_power_w[0], 0.0)
+
+
+def test_action_of_clips_a_decision_outside_the_ranges(scenario):
+    env = UavMecEnv(scenario, shield="none")
+    env.reset()
+    big = np.full(5, 3.0)
+    slices = env.action_layout
+    action = env.action_of(env.uav_position_m, big * scenario.max_tx_power_w,
+                           -big * scenario.max_user_cpu_hz)  # fmt: skip
+    assert_array_equal(action[slices.power], 1.0)
+    assert_array_equal(action[slices.cpu], 0.0)
+    action = env.action_of(env.uav_position_m, -big, big * scenario.max_user_cpu_hz)
+    assert_array_equal(action[slices.power], 0.0)
+    assert_array_equal(action[slices.cpu], 1.0)
+
+
+def test_an_action_outside_the_box_is_clipped_before_scaling_without_the_layer(scenario):
+    # Without the layer nothing else bounds the step: speed 2 flies V_max delta_t = 10 m, and a
+    # negative speed does not fly backwards.
+    for speed, length in ((2.0, 10.0), (-1.0, 0.0)):
+        env = UavMecEnv(scenario, shield="none")
+        env.reset()
+        env.step(_action(env, speed=speed, polar=0.5, azimuth=0.0))
+        step = np.diff(env.export_plan().positions_m, axis=0)[0]
+        assert np.linalg.norm(step) == pytest.approx(length, abs=1e-9)
+
+
+def test_the_episode_evaluation_reports_the_episode_as_played(scenario):
+    env = UavMecEnv(scenario, "tdma")
+    env.reset()
+    for _ in range(3):
+        env.step(_action(env))
+    evaluation = env.episode_evaluation()
+    assert evaluation.scheme == "tdma"
+    # The slots were played in turn: one pass, and the trace's plan is the exported plan.
+    assert evaluation.trace.passes == 1
+    assert_array_equal(evaluation.trace.plan.positions_m, env.export_plan().positions_m)
+    assert_array_equal(evaluation.trace.plan.tx_power_w, env.export_plan().tx_power_w)
+
+
+def test_the_local_tail_finishes_every_task_and_its_cost_is_reported(scenario):
+    # A 2-slot limit with data left: the users finish locally (1999 slots at the defaults).
+    env = UavMecEnv(scenario, max_slots=2)
+    env.reset(seed=0)
+    infos = []
+    for _ in range(2):
+        observation, _, terminated, _, info = env.step(_action(env))
+        infos.append(info)
+    assert terminated and info["tail_slots"] > 2
+    assert_array_equal(observation[ObservationLayout.of(5).remaining], 0.0)
+    total = math.fsum(i["cost"] for i in infos) + info["tail_cost"]
+    assert info["tail_cost"] > 0.0
+    assert env.episode_evaluation().cost == pytest.approx(total, rel=1e-9)
+
+
+def test_a_moved_step_counts_as_one_intervention(scenario):
+    # 25 m from the eavesdropper's disk at its altitude, flying 10 m at it: d_min = 20 m moves
+    # the step; everyone is silent, so the move is the only change.
+    near = dataclasses.replace(scenario, uav_start_m=(290.0, 200.0, 100.0))
+    env = UavMecEnv(near, "tdma", intervention_penalty=2.5)
+    env.reset()
+    info = env.step(_action(env, speed=1.0, polar=0.5, azimuth=0.75, power=0.0))[4]
+    assert info["shield_moved"] and info["shield_raised"] == info["shield_silenced"] == 0
+    assert info["penalty_intervention"] == 2.5
+
+
+def _hover_energy_j(scenario):
+    # The flight energy of one hover slot with everyone silent (no UAV computing), exactly as
+    # the model adds it up: a budget of it leaves exactly 0 J after the slot.
+    env = UavMecEnv(scenario, shield="none")
+    env.reset()
+    env.step(_action(env, speed=0.0, power=0.0))
+    evaluation = env.episode_evaluation()
+    assert evaluation.uav_computing_energy_j == 0.0
+    return evaluation.uav_flight_energy_j
+
+
+def _hover_slots(scenario, budget_j, shield, slots):
+    env = UavMecEnv(dataclasses.replace(scenario, uav_energy_budget_j=budget_j), shield=shield)
+    env.reset()
+    return [env.step(_action(env, speed=0.0, power=0.0))[2:] for _ in range(slots)]
+
+
+@pytest.mark.parametrize("shield", ["none", "safe"])
+def test_the_energy_is_spent_at_exactly_zero_and_not_before(scenario, shield):
+    hover = _hover_energy_j(scenario)
+    # Exactly 0 J left: spent (eq. (ESN) holds with equality), the episode ends.
+    [(terminated, _, info)] = _hover_slots(scenario, hover, shield, 1)
+    assert terminated
+    if shield == "none":
+        assert info["penalty_unfinished"] > 0.0
+    # 0.5 J left: not spent yet.
+    [(terminated, _, _)] = _hover_slots(scenario, hover + 0.5, shield, 1)
+    assert not terminated
+
+
+def test_a_slot_overspending_by_half_a_joule_is_not_flown_and_reports_nothing(scenario):
+    hover = _hover_energy_j(scenario)
+    [(terminated, _, info)] = _hover_slots(scenario, hover - 0.5, "safe", 1)
+    assert terminated and info["uav_serving"] == 0 and info["tail_slots"] > 0
+    assert info["reward_offload"] == 0.0 and info["cost"] == 0.0
+    assert all(info[key] is False for key in info if key.startswith("violates_"))
+    # The slot after a served one with 0.5 J left: the same.
+    (first, _, _), (terminated, _, info) = _hover_slots(scenario, hover + 0.5, "safe", 2)
+    assert not first and terminated and info["uav_serving"] == 0
+    assert info["reward_offload"] == 0.0 and info["cost"] == 0.0
+    assert all(info[key] is False for key in info if key.startswith("violates_"))

@@ -15,7 +15,7 @@ from studies.grid import Cell, CellResult, StudyConfigError, prepare_study_dir, 
 from studies.security import eavesdropper_positions, insecure_fraction
 from studies.tables import format_table, summarize_runs
 
-TIMING = ["solve_time_s", "decision_time_us"]
+TIMING = ["solve_time_s", "decision_time_us", "training_time_s"]
 
 
 def test_cell_key_and_scenario(scenario):

@@ -149,6 +149,8 @@ def test_the_built_in_specs():
         "ddpg+sca",
         "ddpg-shipped",
         "ddpg-paper-shipped",
+        "general",
+        "general+sca",
         "td3",
         "sac",
         "ppo",
@@ -159,6 +161,8 @@ def test_the_built_in_specs():
         "fly-and-serve",
         "shared-hover",
         "sca",
+        "general",
+        "general+sca",
     }
     shipped = {"ddpg-shipped", "ddpg-paper-shipped"}
     assert {n for n, s in METHODS.items() if s.paper_layout_only} == shipped

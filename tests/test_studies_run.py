@@ -16,7 +16,7 @@ from studies.methods import run_cell
 from studies.presets import method_settings
 from studies.security import run_security
 
-TIMING = ["solve_time_s", "decision_time_us"]
+TIMING = ["solve_time_s", "decision_time_us", "training_time_s"]
 RUN_COLUMNS = [
     "method",
     "scheme",

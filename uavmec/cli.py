@@ -562,6 +562,132 @@ def study_profile(study_dir, out_dir, tau_max) -> None:
 
 
 # --- the DDPG agent ---------------------------------------------------------------------------
+@main.group()
+def dataset() -> None:
+    """Expert data for the general policy: SCA/BCD's plans on seeded training layouts."""
+
+
+@dataset.command("build")
+@SCENARIO_OPTION
+@SCHEME_OPTION
+@click.option(
+    "--layouts",
+    type=click.IntRange(min=1),
+    required=True,
+    help="Training layouts to solve (the first training layout seeds; more extends --out).",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=OutputPath(file_okay=False, path_type=Path),
+    required=True,
+    help="Dataset directory (rerun to resume).",
+)
+@click.option(
+    "--max-iter",
+    type=click.IntRange(min=1),
+    default=20,
+    show_default=True,
+    help="SCA/BCD rounds per layout.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=_cores(),
+    show_default="the cores available",
+    help="Layouts solved in parallel, one thread each.",
+)
+@click.option(
+    "--backend",
+    type=click.Choice(BACKENDS),
+    default="local",
+    show_default=True,
+    help="Worker processes here, or a Ray cluster.",
+)
+@click.option("--address", default=None, help="Ray cluster address (default: start a local one).")
+def dataset_build(scenario_file, scheme, layouts, out_dir, max_iter, workers, backend, address):
+    """Solve training layouts with SCA/BCD and store each plan as observations and actions."""
+    from studies.dataset import build_dataset
+
+    command = " ".join(["uavmec", "dataset", "build", *sys.argv[3:]]) if sys.argv else None
+    _run_study(
+        build_dataset,
+        out_dir=out_dir,
+        layouts=layouts,
+        scheme=scheme,
+        scenario=read_scenario(scenario_file),
+        max_iter=max_iter,
+        workers=workers,
+        backend=backend,
+        address=address,
+        command=command,
+    )
+
+
+@main.group()
+def general() -> None:
+    """The general policy: one actor for any layout of K users, cloned from SCA/BCD."""
+
+
+@general.command("train")
+@click.option(
+    "--dataset",
+    "dataset_dir",
+    type=click.Path(exists=True, file_okay=False, path_type=Path),
+    required=True,
+    help="A dataset directory of `uavmec dataset build` (its scheme is the policy's).",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=OutputPath(file_okay=False, path_type=Path),
+    required=True,
+    help="Run directory: policy.pt, best_policy.pt, checkpoint.pt, log.csv.",
+)
+@click.option("--epochs", type=click.IntRange(min=1), default=None,
+              help="Cloning epochs (default: CloneConfig's).")  # fmt: skip
+@click.option(
+    "--validation-layouts",
+    type=click.IntRange(min=0),
+    default=None,
+    help="The dataset's last layouts kept out of the fit and flown at each checkpoint "
+    "(default: CloneConfig's).",
+)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Torch CPU threads (the log is reproducible per thread count).",
+)
+def general_train(dataset_dir, out_dir, epochs, validation_layouts, seed, resume, threads) -> None:
+    """Clone SCA/BCD's actions into one policy for any layout; print its validation flights."""
+    import dataclasses
+
+    import torch
+
+    from drl.general import CloneConfig, clone
+    from studies.dataset import load_dataset
+
+    torch.set_num_threads(threads)
+    check_paths(directories=[("--out", out_dir)])
+    config = CloneConfig(seed=seed)
+    if epochs is not None:
+        config = dataclasses.replace(config, epochs=epochs)
+    if validation_layouts is not None:
+        config = dataclasses.replace(config, validation_layouts=validation_layouts)
+    try:
+        data = load_dataset(dataset_dir)
+        clone(data, config, out_dir, resume=resume)
+    except (FileExistsError, FileNotFoundError, ValueError) as error:
+        raise click.ClickException(str(error)) from None
+    except OSError as error:
+        raise click.ClickException(os_message(error)) from None
+    click.echo(f"cloned {data.layouts} layouts ({len(data.actions)} slots) into {out_dir}")
+
+
 @main.command("train")
 @SCENARIO_OPTION
 @SCHEME_OPTION

@@ -1,0 +1,126 @@
+"""The general policy's observation, power scaling and user permutations, and the layout seeds
+(its data and clones: tests/test_general_data.py)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from drl.env import GeneralObservationLayout, ObservationLayout, UavMecEnv, observation_size
+from drl.general import (
+    HELD_OUT_LAYOUT_SEEDS,
+    TRAINING_LAYOUT_SEEDS,
+    check_training_seed,
+    general_environment,
+    user_permutation_indices,
+)
+from model.evaluate import evaluate
+from model.scenario import Scenario
+from solvers.baselines import fly_and_serve_plan
+
+S = Scenario()
+
+
+def test_the_general_observation_places_everything_relative_to_the_uav():
+    env = general_environment(S, "noma", max_slots=200)
+    observation, _ = env.reset()
+    lay = GeneralObservationLayout.of(5)
+    assert observation.shape == (observation_size(5, "general"),) == (30,)
+    x, y, _z = S.uav_start_m
+    users = np.asarray(S.users_xy_m)
+    assert_allclose(observation[lay.users][0::2], (users[:, 0] - x) / 500.0, rtol=1e-6)
+    assert_allclose(observation[lay.users][1::2], (users[:, 1] - y) / 500.0, rtol=1e-6)
+    assert_allclose(observation[lay.uav], [x / 500.0, y / 500.0, 0.0], atol=1e-7)
+    eve = [(S.eve_centre_xy_m[0] - x) / 500, (S.eve_centre_xy_m[1] - y) / 500, S.eve_radius_m / 500]
+    assert_allclose(observation[lay.eavesdropper], eve, rtol=1e-6)
+    assert_allclose(observation[lay.jammer], (np.asarray(S.jammer_xy_m) - [x, y]) / 500, rtol=1e-6)
+    assert observation[lay.time_left] == 1.0 and observation[lay.energy] == 1.0
+    assert_array_equal(observation[lay.remaining], 1.0)
+    assert_array_equal(observation[lay.secrecy], 0.0)
+    # One slot on: a fifth of a 5-slot limit... here 1/200 of the time is gone.
+    observation, *_ = env.step(env.action_space.sample() * 0)
+    assert_allclose(observation[lay.time_left], 199 / 200, rtol=1e-6)
+    assert env.observation_space.contains(observation)
+
+
+def test_the_slices_of_each_observation_tile_it():
+    for kind in (ObservationLayout, GeneralObservationLayout):
+        for k in (1, 2, 5, 9):
+            lay = kind.of(k)
+            covered = np.zeros(lay.size, dtype=int)
+            for value in dataclasses.astuple(lay)[:-1]:
+                covered[value] += 1
+            assert (covered == 1).all(), (kind, k)
+            assert kind.num_users(lay.size) == k
+    with pytest.raises(ValueError, match="general observation of 31 entries"):
+        GeneralObservationLayout.num_users(31)
+
+
+def test_the_paper_observation_stays_the_default():
+    env = UavMecEnv(S, "noma")
+    assert env.observation == "paper" and env.power_action == "paper"
+    assert env.observation_space.shape == (23,) and env.observation_space.low.min() == 0.0
+
+
+@pytest.mark.parametrize("bad", [{"observation": "layout"}, {"power_action": "linear"}])
+def test_unknown_observation_or_power_scaling_is_refused(bad):
+    name, value = next(iter(bad.items()))
+    with pytest.raises(ValueError, match=f"{name} = '{value}'"):
+        UavMecEnv(S, "noma", **bad)
+
+
+def test_the_shifted_power_scaling_gives_every_power_an_action():
+    # action_of inverts the scaling: the played power is the asked one, rounded up in float32,
+    # and a silent user stays silent; the paper's scaling plays powers below 10 mW as silence.
+    rng = np.random.default_rng(3)
+    asked = np.array([0.0, 2e-4, 5e-3, 0.03, 0.1])
+    for power_action, expected in (("shifted", asked), ("paper", np.where(asked < 0.01, 0, asked))):
+        env = UavMecEnv(S, "noma", power_action=power_action, shield="none")
+        env.reset()
+        target = env.uav_position_m + [3.0, -4.0, 0.0]
+        action = env.action_of(target, asked, rng.uniform(0, 1e8, 5))
+        env.step(action)
+        plan = env.export_plan()
+        assert_allclose(plan.positions_m[1], target, rtol=0, atol=1e-4)
+        played = plan.tx_power_w[0]
+        assert (played >= expected).all()
+        # A float32 action near 0.1 has a spacing of 2^-27, below 1 of 2^-24 (one or two
+        # roundings, / (1 - t) in the shifted scaling): within P_max 2^-23 / 0.9 of the asked.
+        assert_allclose(played, expected, rtol=0, atol=S.max_tx_power_w * 2.0**-23 / 0.9)
+
+
+def test_a_permuted_observation_is_the_observation_of_the_permuted_layout():
+    users = np.asarray(S.users_xy_m)
+    order = np.array([3, 0, 4, 1, 2])
+    env = general_environment(S, "noma")
+    observation, _ = env.reset()
+    action = np.full(13, 0.6, dtype=np.float32)
+    observation, *_ = env.step(action)
+    permuted_env = general_environment(S, "noma")
+    permuted_env.reset(options={"users_xy_m": users[order]})
+    obs_index, act_index = user_permutation_indices(5, order[None, :])
+    permuted_observation, *_ = permuted_env.step(action[act_index[0]])
+    assert_allclose(permuted_observation, observation[obs_index[0]], rtol=1e-6, atol=1e-7)
+
+
+def test_the_model_does_not_depend_on_the_users_numbering():
+    # What makes permuted demonstrations demonstrations: the same plan with the users
+    # renumbered costs the same on the renumbered layout.
+    order = np.array([3, 0, 4, 1, 2])
+    for scheme in ("noma", "tdma"):
+        plan = fly_and_serve_plan(S, scheme)
+        renumbered = dataclasses.replace(S, users_xy_m=np.asarray(S.users_xy_m)[order])
+        moved = plan.with_changes(
+            tx_power_w=plan.tx_power_w[:, order], cpu_hz=plan.cpu_hz[:, order]
+        )
+        assert_allclose(evaluate(renumbered, moved, scheme).cost, evaluate(S, plan, scheme).cost,
+                        rtol=1e-12)  # fmt: skip
+
+
+def test_training_and_held_out_layout_seeds_are_disjoint():
+    assert HELD_OUT_LAYOUT_SEEDS.stop <= TRAINING_LAYOUT_SEEDS.start
+    assert check_training_seed(TRAINING_LAYOUT_SEEDS.start) == TRAINING_LAYOUT_SEEDS.start
+    for seed in (0, 19, HELD_OUT_LAYOUT_SEEDS.stop - 1):
+        with pytest.raises(ValueError, match=f"layout seed {seed} is not a training seed"):
+            check_training_seed(seed)

@@ -1,0 +1,181 @@
+"""The general policy's expert data, cloning and plans: datasets of a few SCA/BCD rounds and
+clones of a few epochs, built once per module (about 25 s)."""
+
+import dataclasses
+import json
+
+import pandas as pd
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from drl.general import TRAINING_LAYOUT_SEEDS, CloneConfig, clone, general_environment
+from drl.runs import check_policy_fits, greedy_episode, load_agent
+from model.evaluate import evaluate
+from model.scenario import Scenario, with_random_users
+from studies.dataset import build_dataset, load_dataset
+
+S = Scenario()
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory):
+    """Two tiny datasets (3 layouts, one SCA/BCD round each), one per scheme."""
+    root = tmp_path_factory.mktemp("datasets")
+    return {
+        scheme: build_dataset(
+            root / scheme, 3, scheme, max_iter=1, progress=False, echo=lambda _: None
+        )
+        for scheme in ("noma", "tdma")
+    }
+
+
+@pytest.mark.parametrize("scheme", ["noma", "tdma"])
+def test_the_stored_actions_replay_the_expert_plan(datasets, scheme):
+    # The documented tolerance: float32 actions (steps within ~1e-5 m, powers rounded up)
+    # move a plan's cost by about 1e-9 relative; 1e-6 leaves room and still fails on any
+    # mis-scaled decision (one silenced transmission moves it by percent).
+    study = datasets[scheme]
+    data = load_dataset(study)
+    assert data.layouts == 3 and all(seed in TRAINING_LAYOUT_SEEDS for seed in data.layout_seeds)
+    for i, seed in enumerate(data.layout_seeds):
+        scenario = with_random_users(S, seed)
+        env = general_environment(scenario, scheme)
+        observation, _ = env.reset()
+        rows = data.layout_index == i
+        assert_array_equal(data.observations[rows][0], observation)
+        for action in data.actions[rows]:
+            env.step(action)
+        replay = env.episode_evaluation()
+        assert replay.feasible
+        assert_allclose(replay.cost, data.expert_costs[i], rtol=1e-6)
+    manifest = json.loads((study / "dataset.json").read_text())
+    assert manifest["sha256"] == data.sha256 and manifest["transitions"] == len(data.actions)
+
+
+def test_a_dataset_resumes_and_extends_without_solving_again(datasets, tmp_path):
+    import shutil
+
+    copy = tmp_path / "noma"
+    shutil.copytree(datasets["noma"], copy)
+    before = load_dataset(copy)
+    build_dataset(copy, 4, "noma", max_iter=1, progress=False, echo=lambda _: None)
+    after = load_dataset(copy)
+    assert after.layouts == 4 and after.layout_seeds[:3] == before.layout_seeds
+    assert_array_equal(after.actions[after.layout_index < 3], before.actions)
+
+
+def test_a_held_out_layout_in_a_dataset_is_refused(datasets, tmp_path):
+    import shutil
+
+    copy = tmp_path / "noma"
+    shutil.copytree(datasets["noma"], copy)
+    first = TRAINING_LAYOUT_SEEDS.start
+    for path in (copy / "cells").glob(f"*random-{first}_*"):
+        text = path.read_text().replace(f"random-{first}", "random-7")
+        path.rename(path.with_name(path.name.replace(f"random-{first}", "random-7")))
+        path.with_name(path.name.replace(f"random-{first}", "random-7")).write_text(text)
+    with pytest.raises(ValueError, match="layout seed 7 is not a training seed"):
+        load_dataset(copy)
+
+
+@pytest.fixture(scope="module")
+def policies(datasets, tmp_path_factory):
+    """A small clone per scheme (a few epochs: what matters here is that its plans hold)."""
+    import torch
+
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("clones")
+    config = CloneConfig(epochs=4, checkpoint_every=2, validation_layouts=1,
+                         hidden_sizes=(32, 32))  # fmt: skip
+    return {
+        scheme: clone(load_dataset(study), config, root / scheme, progress=False)
+        for scheme, study in datasets.items()
+    }
+
+
+@pytest.mark.parametrize("scheme", ["noma", "tdma"])
+def test_every_plan_of_the_general_policy_is_feasible(policies, scheme):
+    agent = policies[scheme]
+    for seed in range(6):  # held-out layouts
+        scenario = with_random_users(S, seed)
+        episode = greedy_episode(agent, scenario, scheme)
+        judged = evaluate(scenario, episode.plan, scheme)
+        assert judged.feasible, (seed, judged.violations)
+        assert judged.cost == episode.evaluation.cost
+
+
+def test_a_policy_refuses_another_number_of_users_naming_both(policies):
+    agent = policies["noma"]
+    four = with_random_users(S, 3, num_users=4)
+    with pytest.raises(ValueError, match=r"K = 5 users with the 'general' observation .* K = 4"):
+        check_policy_fits(agent, four)
+    with pytest.raises(ValueError, match="K = 4"):
+        greedy_episode(agent, four, "noma")
+
+
+def test_an_actor_that_is_not_its_observations_is_refused_naming_both():
+    # An actor for the paper's observation (23 inputs at K = 5) configured as a general policy:
+    # no K gives a general observation of 23 entries; and the paper's own agent on K = 4.
+    from drl.ddpg import DDPGConfig
+    from drl.networks import make_actor
+    from drl.runs import TrainedAgent
+
+    actor = make_actor(23, 13, (8,))
+    general = TrainedAgent(actor, DDPGConfig(observation="general"), S, "noma", 0)
+    with pytest.raises(ValueError, match="23 inputs, which no number of users gives for the "
+                                         "'general' observation"):  # fmt: skip
+        check_policy_fits(general, S)
+    paper = TrainedAgent(actor, DDPGConfig(), S, "noma", 0)
+    check_policy_fits(paper, S)
+    with pytest.raises(ValueError, match=r"K = 5 users with the 'paper' observation \(23 inputs\)"):
+        check_policy_fits(paper, with_random_users(S, 1, num_users=4))
+
+
+def test_cloning_resumes_exactly(datasets, tmp_path):
+    import torch
+
+    torch.set_num_threads(1)
+    data = load_dataset(datasets["tdma"])
+    config = CloneConfig(epochs=4, checkpoint_every=2, validation_layouts=1, hidden_sizes=(16,))
+    clone(data, config, tmp_path / "whole", progress=False)
+    clone(data, config, tmp_path / "part", progress=False, callback=lambda row: False)
+    assert len((tmp_path / "part" / "log.csv").read_text().splitlines()) == 2  # stopped at 2
+    clone(data, config, tmp_path / "part", progress=False, resume=True)
+    import pandas as pd
+
+    logs = [pd.read_csv(tmp_path / run / "log.csv").drop(columns="wall_time_s")
+            for run in ("whole", "part")]  # fmt: skip
+    pd.testing.assert_frame_equal(*logs)
+    actors = [torch.load(tmp_path / run / "policy.pt")["actor"] for run in ("whole", "part")]
+    for name in actors[0]:
+        assert torch.equal(actors[0][name], actors[1][name])
+    with pytest.raises(FileExistsError, match="holds a run"):
+        clone(data, config, tmp_path / "whole", progress=False)
+    with pytest.raises(ValueError, match="other settings or data"):
+        clone(data, dataclasses.replace(config, lr=1e-4), tmp_path / "whole", resume=True,
+              progress=False)  # fmt: skip
+
+
+def test_cli_builds_a_dataset_and_clones_it(run, tmp_path):
+    out = tmp_path / "data"
+    args = ("dataset", "build", "--layouts", 2, "--scheme", "tdma", "--out", out,
+            "--max-iter", 1, "--workers", 1)  # fmt: skip
+    result = run(*args)
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "dataset.json").read_text())
+    assert manifest["layouts"] == 2 and manifest["scheme"] == "tdma"
+    assert manifest["command"].startswith("uavmec dataset build")
+    data = load_dataset(out)
+    assert manifest["sha256"] == data.sha256
+    run_dir = tmp_path / "policy"
+    result = run("general", "train", "--dataset", out, "--out", run_dir, "--epochs", 2)
+    # The default keeps 20 layouts to validate on; 2 leave none to fit: refused, named.
+    assert result.exit_code != 0 and "leaves none of the dataset's 2 layouts" in result.output
+    assert not (run_dir / "policy.pt").exists()
+    result = run("general", "train", "--dataset", out, "--out", run_dir, "--epochs", 2,
+                 "--validation-layouts", 1)  # fmt: skip
+    assert result.exit_code == 0, result.output
+    log = pd.read_csv(run_dir / "log.csv")
+    assert log["epoch"].tolist() == [2] and log["validation_feasible"].tolist() == ["1/1"]
+    agent = load_agent(run_dir / "best_policy.pt")
+    assert agent.config.observation == "general" and agent.scheme == "tdma"
