@@ -105,11 +105,29 @@ class DDPGConfig:
     """What the agent observes (`drl.env.OBSERVATIONS`): "paper", Section III-B's observation,
     or "general", the layout-aware one (users, eavesdropper and jammer relative to the UAV) of
     the general policy."""
+    initial_policy: str | None = None
+    """A policy file (a run's or a clone's ``policy.pt`` / ``best_policy.pt``) whose actor
+    starts this run's actor and target actor instead of a random initialisation: how the general
+    policy's clone is fine-tuned. Its observation, actor and hidden sizes must be this run's."""
+    critic_warmup_episodes: int = 0
+    """Episodes at the start in which only the critic and its target learn (chosen, for a run
+    from `initial_policy`: a fresh critic's gradient would first undo what the actor knows)."""
+    validation_layouts: int = 0
+    """With `random_layout` and the general observation: judge each checkpoint's greedy policy
+    by its mean cost over this many fixed validation layouts (`drl.general.
+    VALIDATION_LAYOUT_SEEDS`) instead of the scenario's own layout; 0 keeps the scenario's."""
     backward: str = "manual"
     """Who forms the networks' gradients: "manual", their hand-written backward pass (faster),
     or "autograd", the reference (see `drl.networks`); the same to float rounding."""
 
     def __post_init__(self) -> None:
+        for name in ("critic_warmup_episodes", "validation_layouts"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"DDPGConfig.{name} = {getattr(self, name)!r}; allowed: >= 0")
+        if self.validation_layouts and not (self.random_layout and self.observation == "general"):
+            raise ValueError(
+                "DDPGConfig.validation_layouts needs random_layout and the 'general' observation"
+            )
         positive = ("episodes", "buffer_size", "batch_size", "checkpoint_every", "max_slots")
         for name in positive:
             if getattr(self, name) < 1:
@@ -233,11 +251,14 @@ class DDPGAgent:
         noise = rng.normal(0.0, noise_std, self.actor.output_size)
         return np.clip(self.greedy_action(observation) + noise, 0.0, 1.0).astype(np.float32)
 
-    def update(self, batch: ReplayBatch) -> tuple[torch.Tensor, torch.Tensor]:
+    def update(
+        self, batch: ReplayBatch, *, update_actor: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One gradient step of the critic, then of the actor, then the soft target updates.
 
         Returns the critic's loss (with twin critics, the sum of both) and the actor's, as 0-d
-        tensors, without a host sync.
+        tensors, without a host sync. With `update_actor` False (the critic's warm-up) the actor
+        and its target stay as they are; the actor's loss is still computed and returned.
         """
         c = self.config
         with flush_denormals():
@@ -264,15 +285,17 @@ class DDPGAgent:
             # no gradient here.
             with frozen(self.critic):
                 actor_loss = -self.critic(batch.observations, self.actor(batch.observations)).mean()
-            self.actor_optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor_optimizer.step()
+            if update_actor:
+                self.actor_optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor_optimizer.step()
 
             # Targets: eq. (target critic weight) and (target actor weight).
             polyak_update(self.critic.parameters(), self.critic_target.parameters(), c.tau)
             if self.critic2 is not None:
                 polyak_update(self.critic2.parameters(), self.critic2_target.parameters(), c.tau)
-            polyak_update(self.actor.parameters(), self.actor_target.parameters(), c.tau)
+            if update_actor:
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), c.tau)
         return critic_loss.detach(), actor_loss.detach()
 
     def networks(self) -> dict[str, torch.nn.Module]:

@@ -327,6 +327,11 @@ class UavMecEnv(gym.Env):
     random_layout : bool
         Draw the users anew at every reset (`model.scenario.random_users`, from the environment's
         seeded generator) instead of using the scenario's layout.
+    layout_seeds : range, optional
+        With `random_layout`, draw a layout seed from this range at every reset (from the
+        environment's generator) and fly `model.scenario.with_random_users`'s layout of that
+        seed, so that the layouts an agent trains on are named by seeds a study can keep out
+        (`drl.general.TRAINING_LAYOUT_SEEDS`); the episode's seed is `layout_seed`.
     max_slots : int
         The time limit of an episode (see `DEFAULT_MAX_SLOTS`).
     silence_threshold : float
@@ -361,6 +366,7 @@ class UavMecEnv(gym.Env):
         scheme: str = "noma",
         *,
         random_layout: bool = False,
+        layout_seeds: range | None = None,
         max_slots: int = DEFAULT_MAX_SLOTS,
         silence_threshold: float = SILENCE_THRESHOLD,
         power_action: str = "paper",
@@ -393,6 +399,10 @@ class UavMecEnv(gym.Env):
         self.scenario = Scenario() if scenario is None else scenario
         self.scheme = check_scheme(scheme)
         self.random_layout = bool(random_layout)
+        if layout_seeds is not None and not (isinstance(layout_seeds, range) and layout_seeds):
+            raise ValueError(f"layout_seeds = {layout_seeds!r}; allowed: None or a non-empty range")
+        self.layout_seeds = layout_seeds
+        self.layout_seed: int | None = None
         self.max_slots = int(max_slots)
         self.silence_threshold = float(silence_threshold)
         self.power_action = power_action
@@ -440,7 +450,12 @@ class UavMecEnv(gym.Env):
         """
         super().reset(seed=seed)
         users = None if options is None else options.get("users_xy_m")
-        if users is None and self.random_layout:
+        self.layout_seed = None
+        if users is None and self.random_layout and self.layout_seeds is not None:
+            index = int(self.np_random.integers(len(self.layout_seeds)))
+            self.layout_seed = self.layout_seeds[index]
+            users = random_users(self.scenario, np.random.default_rng(self.layout_seed))
+        elif users is None and self.random_layout:
             users = random_users(self.scenario, self.np_random)
         if users is None:
             self.episode_scenario = self.scenario

@@ -25,12 +25,15 @@ from model.plan import Plan
 from model.scenario import Scenario
 
 __all__ = [
+    "FINE_TUNING_LAYOUT_SEEDS",
     "GENERAL_POWER_ACTION",
     "HELD_OUT_LAYOUT_SEEDS",
     "TRAINING_LAYOUT_SEEDS",
+    "VALIDATION_LAYOUT_SEEDS",
     "Demonstration",
     "check_training_seed",
     "demonstration",
+    "fine_tuning_config",
     "general_environment",
 ]
 
@@ -39,6 +42,11 @@ __all__ = [
 # all held out; training layouts start at one million.
 HELD_OUT_LAYOUT_SEEDS = range(0, 1_000_000)
 TRAINING_LAYOUT_SEEDS = range(1_000_000, 2**31)
+# Within the training seeds: the datasets take 1_000_000, 1_000_001, ... in order; the fine-tuning
+# draws its layouts from FINE_TUNING_LAYOUT_SEEDS and judges its checkpoints on the first
+# `DDPGConfig.validation_layouts` of VALIDATION_LAYOUT_SEEDS, which it never trains on.
+VALIDATION_LAYOUT_SEEDS = range(2**31 - 1000, 2**31)
+FINE_TUNING_LAYOUT_SEEDS = range(TRAINING_LAYOUT_SEEDS.start, VALIDATION_LAYOUT_SEEDS.start)
 
 # SCA/BCD sends with powers far below the paper's dead zone (10 mW = 0.1 P_max): in its NOMA
 # plans about a third of the transmissions are weaker, some below 1 mW, and replayed with the
@@ -194,6 +202,42 @@ def policy_config(**changes):
         shield="safe",
         random_layout=True,
         **changes,
+    )
+
+
+# Fine-tuning by DDPG under the layer (chosen, see the README's "The general policy"): smaller
+# steps and noise than the paper's from-scratch run, since the actor starts near a good policy.
+FINE_TUNING = {
+    "episodes": 200,
+    "actor_lr": 1e-5,
+    "critic_lr": 3e-4,
+    "noise_start": 0.05,
+    "noise_decay": 0.99,
+    "noise_end": 0.02,
+    "learning_starts": 1_000,
+    "buffer_size": 100_000,
+    "critic_warmup_episodes": 20,
+    "validation_layouts": 10,
+    "checkpoint_every": 10,
+}
+
+
+def fine_tuning_config(policy=None, **changes):
+    """The `DDPGConfig` that fine-tunes a general policy by DDPG on fresh random layouts
+    (`FINE_TUNING_LAYOUT_SEEDS`), judged on validation layouts: `FINE_TUNING` over
+    `policy_config`. With `policy` (a policy file) the run starts from its actor and takes its
+    architecture; without, DDPG learns the general observation from scratch."""
+    if policy is None:
+        # From scratch: the paper's learning settings, the clone's network, the same judging.
+        scratch = {"actor": "user-set", "hidden_sizes": CloneConfig.hidden_sizes}
+        judging = {k: FINE_TUNING[k] for k in ("validation_layouts", "checkpoint_every")}
+        return policy_config(**{**scratch, **judging, "buffer_size": 100_000, **changes})
+    from drl.runs import load_agent
+
+    initial = load_agent(policy).config
+    architecture = {"actor": initial.actor, "hidden_sizes": initial.hidden_sizes}
+    return policy_config(
+        **{**FINE_TUNING, **architecture, "initial_policy": str(policy), **changes}
     )
 
 

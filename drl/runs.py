@@ -209,11 +209,16 @@ class TrainingRun:
 
 def environment_of(config, scenario: Scenario, scheme: str, *, random_layout=False) -> UavMecEnv:
     """The environment a run with `config` trains and rolls out in (its time limit, silence
-    threshold and safety layer); greedy rollouts fly the scenario's or a given layout."""
+    threshold and safety layer); greedy rollouts fly the scenario's or a given layout. A
+    general policy's random layouts are drawn from `drl.general.FINE_TUNING_LAYOUT_SEEDS`."""
+    from drl.general import FINE_TUNING_LAYOUT_SEEDS
+
+    general = random_layout and config.observation == "general"
     return UavMecEnv(
         scenario,
         scheme,
         random_layout=random_layout,
+        layout_seeds=FINE_TUNING_LAYOUT_SEEDS if general else None,
         max_slots=config.max_slots,
         silence_threshold=config.silence_threshold,
         power_action=config.power_action,
@@ -310,6 +315,8 @@ def train(
     env.np_random = np.random.default_rng(env_seed)
     inputs = observation_size(k, config.observation)
     agent = DDPGAgent(inputs, action_size(k), config)
+    if config.initial_policy is not None and not resume:
+        _start_from_policy(agent, Path(config.initial_policy), scenario, config)
     buffer = ReplayBuffer(
         config.buffer_size,
         inputs,
@@ -365,12 +372,9 @@ def train(
             scheme=scheme,
             config=config,
         )
-        # On its own environment and the scenario's layout: no random stream is touched.
-        greedy = greedy_episode(agent, scenario, scheme)
-        row = {
-            "episode": episodes_done,
-            **_figures(greedy.evaluation, greedy.terminated, greedy.steps),
-        }
+        # On its own environment and the scenario's layout (or the validation layouts): no
+        # random stream is touched.
+        row = {"episode": episodes_done, **_greedy_figures(agent, scenario, scheme, config)}
         best_before = best_greedy_cost(greedy_log.rows)
         greedy_log.append(row)
         if best_greedy_cost([row]) < best_before:
@@ -410,7 +414,10 @@ def train(
             buffer.add(observation, stored, reward, next_observation, terminated)
             # Update the critic, the actor and the targets on a random mini-batch.
             if len(buffer) >= config.learning_starts:
-                critic_loss, actor_loss = agent.update(buffer.sample(config.batch_size))
+                critic_loss, actor_loss = agent.update(
+                    buffer.sample(config.batch_size),
+                    update_actor=episode >= config.critic_warmup_episodes,
+                )
                 critic_loss_sum += critic_loss
                 actor_loss_sum += actor_loss
                 updates += 1
@@ -476,6 +483,50 @@ def train(
             break
     bar.close()
     return TrainingRun(out, episodes_done, steps, load_agent(out / POLICY_FILE, config.device))
+
+
+def _start_from_policy(agent, path: Path, scenario: Scenario, config: DDPGConfig) -> None:
+    """Copy the actor of the policy file `path` into the agent's actor and target actor;
+    ValueError naming both where the policy is not one this run's actor can be."""
+    initial = load_agent(path, config.device)
+    check_policy_fits(initial, scenario)
+    mine = (config.observation, config.actor, config.hidden_sizes)
+    theirs = (initial.config.observation, initial.config.actor, initial.config.hidden_sizes)
+    if mine != theirs:
+        raise ValueError(
+            f"initial_policy {path} observes {theirs[0]!r} with a {theirs[1]!r} actor of hidden "
+            f"sizes {theirs[2]}; this run's are {mine[0]!r}, {mine[1]!r} and {mine[2]}"
+        )
+    state = initial.actor.state_dict()
+    agent.actor.load_state_dict(state)
+    agent.actor_target.load_state_dict(state)
+
+
+def _greedy_figures(agent, scenario: Scenario, scheme: str, config: DDPGConfig) -> dict:
+    """The greedy log's figures of a checkpoint: its episode on the scenario's layout, or with
+    `DDPGConfig.validation_layouts` the validation layouts' mean cost, energy and delay, their
+    summed unfinished bits, violations and steps, and ``end`` "done" only if all finished."""
+    if not config.validation_layouts:
+        greedy = greedy_episode(agent, scenario, scheme)
+        return _figures(greedy.evaluation, greedy.terminated, greedy.steps)
+    from drl.general import VALIDATION_LAYOUT_SEEDS
+    from model.scenario import with_random_users
+
+    rows = []
+    for seed in VALIDATION_LAYOUT_SEEDS[: config.validation_layouts]:
+        greedy = greedy_episode(agent, with_random_users(scenario, seed), scheme)
+        rows.append(_figures(greedy.evaluation, greedy.terminated, greedy.steps))
+    figures = {
+        name: repr(float(np.mean([float(row[name]) for row in rows])))
+        for name in ("cost", "energy_j", "delay_s")
+    }
+    figures["unfinished_bits"] = repr(float(sum(float(row["unfinished_bits"]) for row in rows)))
+    for kind in VIOLATION_KINDS:
+        figures[f"violations_{kind}"] = sum(int(row[f"violations_{kind}"]) for row in rows)
+    figures["steps"] = sum(int(row["steps"]) for row in rows)
+    ends = {row["end"] for row in rows}
+    figures["end"] = "done" if ends == {"done"} else "/".join(sorted(ends))
+    return figures
 
 
 def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config) -> None:

@@ -48,6 +48,11 @@ RUN_ELSEWHERE = {
     "optimize": ("test_sca_cli.py", "test_optimize_writes_a_feasible_plan_and_its_history"),
     "dataset build": ("test_general_data.py", "test_cli_builds_a_dataset_and_clones_it"),
     "general train": ("test_general_data.py", "test_cli_builds_a_dataset_and_clones_it"),
+    "general finetune": ("test_general_data.py", "test_cli_fine_tunes_a_general_policy"),
+    "study generalise": (
+        "test_general_data.py",
+        "test_generalise_study_judges_the_policy_against_sca_layout_by_layout",
+    ),
 }
 # Verbs run end to end here: verb -> test function of this file.
 RUN_HERE = {

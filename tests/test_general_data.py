@@ -79,17 +79,25 @@ def test_a_held_out_layout_in_a_dataset_is_refused(datasets, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def policies(datasets, tmp_path_factory):
-    """A small clone per scheme (a few epochs: what matters here is that its plans hold)."""
+def policy_runs(datasets, tmp_path_factory):
+    """A small clone per scheme (a few epochs: what matters here is that its plans hold), laid
+    out as the shipped ones are: ``<root>/general/<scheme>``."""
     import torch
 
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("clones")
+    root = tmp_path_factory.mktemp("runs")
     config = CloneConfig(epochs=4, checkpoint_every=2, validation_layouts=1,
                          hidden_sizes=(32, 32))  # fmt: skip
+    for scheme, study in datasets.items():
+        clone(load_dataset(study), config, root / "general" / scheme, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def policies(policy_runs):
     return {
-        scheme: clone(load_dataset(study), config, root / scheme, progress=False)
-        for scheme, study in datasets.items()
+        scheme: load_agent(policy_runs / "general" / scheme / "best_policy.pt")
+        for scheme in ("noma", "tdma")
     }
 
 
@@ -179,3 +187,112 @@ def test_cli_builds_a_dataset_and_clones_it(run, tmp_path):
     assert log["epoch"].tolist() == [2] and log["validation_feasible"].tolist() == ["1/1"]
     agent = load_agent(run_dir / "best_policy.pt")
     assert agent.config.observation == "general" and agent.scheme == "tdma"
+
+
+def test_generalise_study_judges_the_policy_against_sca_layout_by_layout(
+    policy_runs, run, tmp_path, monkeypatch
+):
+    import studies.methods
+
+    monkeypatch.setattr(studies.methods, "SHIPPED_RUNS", policy_runs)
+    out = tmp_path / "generalise"
+    result = run("study", "generalise", "--preset", "quick", "--out", out, "--workers", 1)
+    assert result.exit_code == 0, result.output
+    runs = pd.read_csv(out / "runs.csv")
+    # The paper's layout and one held-out layout, four methods, two schemes.
+    assert set(runs["layout"]) == {"paper", "random-0"} and len(runs) == 16
+    assert runs.loc[runs["method"].str.startswith("general"), "feasible"].all()
+    table = pd.read_csv(out / "generalise.csv").set_index(["method", "scheme"])
+    for scheme in ("noma", "tdma"):
+        mine = runs[(runs["scheme"] == scheme) & (runs["method"] == "general")].set_index("layout")
+        sca = runs[(runs["scheme"] == scheme) & (runs["method"] == "sca")].set_index("layout")
+        ratio = mine["cost"] / sca["cost"]
+        row = table.loc[("general", scheme)]
+        assert row["cost_over_sca_mean"] == pytest.approx(ratio.mean(), rel=1e-12)
+        assert row["at_or_below_sca"] == pytest.approx((ratio <= 1.0).mean())
+        assert table.loc[("sca", scheme), "cost_over_sca_mean"] == 1.0
+        assert row["training_time_s"] > 0.0
+    assert (out / "generalise.png").stat().st_size > 0
+    assert (out / "paired.csv").exists() and (out / "normalised.csv").exists()
+    # The study needs its references: without SCA/BCD it is refused before anything runs.
+    result = run("study", "generalise", "--preset", "quick", "--out", tmp_path / "no-sca",
+                 "--methods", "general,shared-hover")  # fmt: skip
+    assert result.exit_code != 0 and "sca missing" in result.output
+
+
+def test_random_layouts_from_seeds_are_the_seeded_layouts():
+    from drl.env import UavMecEnv
+
+    env = UavMecEnv(S, random_layout=True, layout_seeds=range(5, 8))
+    seen = set()
+    for episode in range(12):
+        env.reset(seed=episode)
+        assert env.layout_seed in range(5, 8)
+        expected = with_random_users(S, env.layout_seed).users_xy_m
+        assert_array_equal(env.episode_scenario.users_xy_m, expected)
+        seen.add(env.layout_seed)
+    assert len(seen) > 1  # drawn, not fixed
+    with pytest.raises(ValueError, match="layout_seeds = range"):
+        UavMecEnv(S, random_layout=True, layout_seeds=range(3, 3))
+
+
+def _small_fine_tuning(policy, **changes):
+    from drl.general import fine_tuning_config
+
+    settings = {"episodes": 2, "max_slots": 30, "learning_starts": 16, "batch_size": 16,
+                "validation_layouts": 2, "checkpoint_every": 1}  # fmt: skip
+    return fine_tuning_config(policy, **{**settings, **changes})
+
+
+def test_fine_tuning_starts_from_the_policy_and_warms_the_critic_first(policy_runs, tmp_path):
+    import torch
+
+    from drl import train
+    from drl.general import FINE_TUNING_LAYOUT_SEEDS, VALIDATION_LAYOUT_SEEDS
+
+    assert not set(VALIDATION_LAYOUT_SEEDS) & set(FINE_TUNING_LAYOUT_SEEDS[-2000:])
+    assert FINE_TUNING_LAYOUT_SEEDS.stop == VALIDATION_LAYOUT_SEEDS.start
+    assert FINE_TUNING_LAYOUT_SEEDS.start == TRAINING_LAYOUT_SEEDS.start
+    policy = policy_runs / "general" / "noma" / "best_policy.pt"
+    initial = load_agent(policy)
+    torch.set_num_threads(1)
+    # Both episodes warm the critic only: the actor is the policy's, exactly.
+    warm = train(None, "noma", _small_fine_tuning(policy, critic_warmup_episodes=2),
+                 tmp_path / "warm", progress=False)  # fmt: skip
+    for name, tensor in initial.actor.state_dict().items():
+        assert torch.equal(warm.agent.actor.state_dict()[name], tensor), name
+    target = torch.load(tmp_path / "warm" / "checkpoint.pt", weights_only=True)["agent"]
+    for name, tensor in initial.actor.state_dict().items():
+        assert torch.equal(target["actor_target"][name], tensor), name
+    # One warm-up episode, then the actor learns.
+    tuned = train(None, "noma", _small_fine_tuning(policy, critic_warmup_episodes=1),
+                  tmp_path / "tuned", progress=False)  # fmt: skip
+    changed = [not torch.equal(tuned.agent.actor.state_dict()[n], t)
+               for n, t in initial.actor.state_dict().items()]  # fmt: skip
+    assert any(changed)
+    # The greedy log judges each checkpoint on the validation layouts: their mean cost.
+    greedy = pd.read_csv(tmp_path / "tuned" / "greedy.csv")
+    agent = load_agent(tmp_path / "tuned" / "policy.pt")
+    costs = [greedy_episode(agent, with_random_users(S, seed), "noma").evaluation.cost
+             for seed in VALIDATION_LAYOUT_SEEDS[:2]]  # fmt: skip
+    assert greedy["cost"].iloc[-1] == pytest.approx(sum(costs) / 2, rel=1e-12)
+    assert greedy["end"].iloc[-1] == "done" and greedy["unfinished_bits"].iloc[-1] == 0.0
+
+
+def test_fine_tuning_refuses_a_policy_of_another_architecture(policy_runs, tmp_path):
+    from drl import train
+
+    policy = policy_runs / "general" / "noma" / "best_policy.pt"
+    config = _small_fine_tuning(policy, hidden_sizes=(16,))
+    with pytest.raises(ValueError, match=r"hidden sizes \(32, 32\); this run's .* \(16,\)"):
+        train(None, "noma", config, tmp_path / "other", progress=False)
+
+
+def test_cli_fine_tunes_a_general_policy(policy_runs, run, tmp_path):
+    policy = policy_runs / "general" / "tdma" / "best_policy.pt"
+    out = tmp_path / "tuned"
+    result = run("general", "finetune", "--policy", policy, "--out", out, "--episodes", 1)
+    assert result.exit_code == 0, result.output
+    agent = load_agent(out / "policy.pt")
+    assert agent.scheme == "tdma" and agent.config.initial_policy == str(policy)
+    assert agent.config.random_layout and agent.config.observation == "general"

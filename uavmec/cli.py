@@ -461,6 +461,26 @@ def study_scale(scenario_file, preset, out_dir, workers, backend, address, metho
     )
 
 
+@study.command("generalise")
+@study_options("results/generalise")
+@METHODS_OPTION
+def study_generalise(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
+    """The shipped general policy on held-out layouts against SCA/BCD and shared-hover."""
+    from studies.generalise import run_generalise
+
+    kwargs = {} if methods is None else {"methods": methods}
+    _run_study(
+        run_generalise,
+        out_dir=out_dir,
+        scenario=read_scenario(scenario_file),
+        preset=preset,
+        workers=workers,
+        backend=backend,
+        address=address,
+        **kwargs,
+    )
+
+
 def _finished_study_option(what: str):
     """--study: a finished study's directory, read and never rerun."""
     return click.option(
@@ -686,6 +706,61 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, seed, resume
     except OSError as error:
         raise click.ClickException(os_message(error)) from None
     click.echo(f"cloned {data.layouts} layouts ({len(data.actions)} slots) into {out_dir}")
+
+
+@general.command("finetune")
+@click.option(
+    "--policy",
+    "policy_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="The policy file to start from (a clone's best_policy.pt); without it DDPG learns "
+    "the general observation from scratch.",
+)
+@SCHEME_OPTION
+@click.option(
+    "--out",
+    "out_dir",
+    type=OutputPath(file_okay=False, path_type=Path),
+    required=True,
+    help="Run directory, as `uavmec train` writes it (greedy.csv: the validation layouts).",
+)
+@click.option("--episodes", type=click.IntRange(min=1), default=None,
+              help="DDPG episodes on fresh random layouts (default: FINE_TUNING's).")  # fmt: skip
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
+@click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Torch CPU threads (the log is reproducible per thread count).")  # fmt: skip
+def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, device, threads):
+    """Fine-tune a general policy (or learn one from scratch) by DDPG under the safety layer on
+    fresh random layouts, keeping the checkpoint cheapest on the validation layouts."""
+    import torch
+
+    from drl import TrainingDivergedError, train
+    from drl.general import fine_tuning_config
+
+    if device == "cuda" and not torch.cuda.is_available():
+        raise click.ClickException("--device cuda: no CUDA device is available here")
+    torch.set_num_threads(threads)
+    check_paths(directories=[("--out", out_dir)])
+    changes = {"seed": seed, "device": device}
+    if episodes is not None:
+        changes["episodes"] = episodes
+    try:
+        scenario = None
+        if policy_path is not None:
+            from drl import load_agent
+
+            initial = load_agent(policy_path)
+            scenario, scheme = initial.scenario, initial.scheme
+        config = fine_tuning_config(policy_path, **changes)
+        run = train(scenario, scheme, config, out_dir, resume=resume)
+    except (FileExistsError, FileNotFoundError, ValueError, TrainingDivergedError) as error:
+        raise click.ClickException(str(error)) from None
+    except OSError as error:
+        raise click.ClickException(os_message(error)) from None
+    click.echo(f"{run.episodes} episodes ({run.steps} steps) in {out_dir}")
 
 
 @main.command("train")
