@@ -29,7 +29,14 @@ from studies.paired import format_paired, paired_tables, write_paired_tables
 from studies.presets import method_settings
 from studies.tables import format_table, summarize_runs, write_csv
 
-__all__ = ["PRESETS", "ComparePreset", "compare_cells", "compare_methods", "run_compare"]
+__all__ = [
+    "COMPARE_GROUPS",
+    "PRESETS",
+    "ComparePreset",
+    "compare_cells",
+    "compare_methods",
+    "run_compare",
+]
 
 
 @dataclass(frozen=True)
@@ -49,12 +56,25 @@ PRESETS: dict[str, ComparePreset] = {
 }
 
 
-def compare_methods() -> tuple[str, ...]:
-    """The methods a comparison runs by default: every registered one marked ``in_compare``."""
-    return tuple(name for name, spec in METHODS.items() if spec.in_compare)
+# The compare's two tables. "main": the methods that plan a layout without training on it (the
+# heuristics, SCA/BCD, the shipped policies); "from-scratch": the learners that train inside
+# each cell at the preset's budget (30 DDPG episodes at the default preset), a table of their
+# own because their cost says how far that budget gets, not what learning can reach.
+COMPARE_GROUPS = ("main", "from-scratch")
 
 
-def compare_cells(preset: ComparePreset, methods=None) -> list[Cell]:
+def compare_methods(group: str = "main") -> tuple[str, ...]:
+    """The methods a comparison of `group` runs by default: every registered one marked
+    ``in_compare`` whose ``trains_in_cell`` is the group's."""
+    if group not in COMPARE_GROUPS:
+        raise ValueError(f"group = {group!r} is not known; allowed: {', '.join(COMPARE_GROUPS)}")
+    scratch = group == "from-scratch"
+    return tuple(
+        name for name, spec in METHODS.items() if spec.in_compare and spec.trains_in_cell == scratch
+    )
+
+
+def compare_cells(preset: ComparePreset, methods=None, group: str = "main") -> list[Cell]:
     """The grid of a comparison: method x scheme x layout x seed.
 
     A seedless method runs with the preset's first seed, one with ``fixed_seeds`` with those;
@@ -62,7 +82,7 @@ def compare_cells(preset: ComparePreset, methods=None) -> list[Cell]:
     """
     layouts = ["paper"] + [f"random-{i}" for i in range(preset.random_layouts)]
     cells = []
-    for method in compare_methods() if methods is None else methods:
+    for method in compare_methods(group) if methods is None else methods:
         spec = method_spec(method)
         seeds = preset.seeds if spec.seeded else preset.seeds[:1]
         if spec.fixed_seeds is not None:
@@ -80,6 +100,7 @@ def run_compare(
     preset: str = "default",
     *,
     methods=None,
+    group: str = "main",
     workers: int = 1,
     backend: str = "local",
     address: str | None = None,
@@ -93,8 +114,10 @@ def run_compare(
     ----------
     methods : sequence of str, optional
         The methods to compare, refused up front if one cannot run here; by default
-        `compare_methods()`, skipping (with a line saying so) those whose optional dependency is
-        missing.
+        `compare_methods(group)`, skipping (with a line saying so) those whose optional
+        dependency is missing.
+    group : {"main", "from-scratch"}
+        Which default methods (`COMPARE_GROUPS`); ignored where `methods` is given.
 
     Returns
     -------
@@ -106,7 +129,7 @@ def run_compare(
     chosen = PRESETS[preset]
     scenario = Scenario() if scenario is None else scenario
     if methods is None:
-        methods = compare_methods()
+        methods = compare_methods(group)
         missing = optional_methods_missing(methods)
         for method, reason in missing.items():
             echo(f"skipping {method}: {reason}")

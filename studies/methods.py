@@ -124,7 +124,11 @@ class MethodSpec:
     extra: str | None = None
     """The package extra that installs `dependency` (``pip install 'uavmec[<extra>]'``)."""
     in_compare: bool = True
-    """Part of `uavmec study compare`'s default methods."""
+    """Part of `uavmec study compare`'s default methods (of its group)."""
+    trains_in_cell: bool = False
+    """It learns from scratch inside each cell, at the preset's budget (DDPG, the peers): the
+    compare's ``from-scratch`` group, apart from the main table's methods, which plan a new
+    layout without training on it (`studies.compare.COMPARE_GROUPS`)."""
 
     def __post_init__(self) -> None:
         where = f"MethodSpec {self.name!r}"
@@ -167,7 +171,7 @@ class MethodSpec:
             if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
                 raise ValueError(f"{where}: fixed_seeds must be None or a non-empty tuple of ints")
             object.__setattr__(self, "fixed_seeds", seeds)
-        for flag in ("seeded", "paper_layout_only", "in_compare"):
+        for flag in ("seeded", "paper_layout_only", "in_compare", "trains_in_cell"):
             if not isinstance(getattr(self, flag), bool):
                 raise TypeError(f"{where}: {flag} = {getattr(self, flag)!r} must be a bool")
         if self.dependency is not None and not isinstance(self.dependency, str):
@@ -666,13 +670,16 @@ _DDPG_EPISODES = _per_preset(
     {"episodes": 30},
     {"episodes": 1000},  # Table IV's M_ep
 )
-register_method(MethodSpec(name="ddpg", run=_ddpg("safe"), settings=_DDPG_EPISODES))
+register_method(
+    MethodSpec(name="ddpg", run=_ddpg("safe"), settings=_DDPG_EPISODES, trains_in_cell=True)
+)
 register_method(
     MethodSpec(
         name="ddpg-paper",
         run=_ddpg("none"),  # the paper's agent, unshielded: kept so that its result reproduces
         settings=_DDPG_EPISODES,
         in_compare=False,  # ddpg-paper-shipped shows it at the paper's budget
+        trains_in_cell=True,
     )
 )
 register_method(
@@ -684,6 +691,7 @@ register_method(
             {**_DDPG_EPISODES["default"], "max_iter": 8},
             {**_DDPG_EPISODES["paper"], "max_iter": 20},
         ),
+        trains_in_cell=True,
     )
 )
 register_method(
@@ -719,6 +727,7 @@ register_method(
         settings=_PEER_STEPS,
         dependency="stable_baselines3",
         extra="peers",
+        trains_in_cell=True,
     )
 )
 register_method(
@@ -728,6 +737,7 @@ register_method(
         settings=_PEER_STEPS,
         dependency="stable_baselines3",
         extra="peers",
+        trains_in_cell=True,
     )
 )
 register_method(
@@ -741,6 +751,7 @@ register_method(
         },
         dependency="stable_baselines3",
         extra="peers",
+        trains_in_cell=True,
     )
 )
 

@@ -159,14 +159,15 @@ def test_a_method_whose_dependency_is_missing_is_refused_up_front(tmp_path, monk
     with pytest.raises(ValueError, match=message):
         run_compare(tmp_path / "c", preset="quick", methods=["local", "td3"], progress=False)
     assert not (tmp_path / "c").exists()
-    # compare's default list skips it with a line saying so (all but local and td3 left out)
+    # compare's default list skips it with a line saying so (all but local and td3 left out,
+    # both in the group of td3)
     for name, spec in list(methods.METHODS.items()):
-        if name not in ("local", "td3"):
-            monkeypatch.setitem(
-                methods._REGISTRY, name, dataclasses.replace(spec, in_compare=False)
-            )
+        kept = name in ("local", "td3")
+        changed = dataclasses.replace(spec, in_compare=kept, trains_in_cell=True)
+        monkeypatch.setitem(methods._REGISTRY, name, changed)
     lines = []
-    runs, _ = run_compare(tmp_path / "c", preset="quick", progress=False, echo=lines.append)
+    runs, _ = run_compare(tmp_path / "c", preset="quick", group="from-scratch", progress=False,
+                          echo=lines.append)  # fmt: skip
     assert lines[0] == f"skipping td3: {reason}"
     assert set(runs["method"]) == {"local"}
 

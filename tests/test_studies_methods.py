@@ -8,7 +8,13 @@ import pytest
 
 from model.scenario import Scenario
 from model.scenario_file import scenario_to_toml
-from studies.compare import PRESETS, compare_cells, compare_methods, run_compare
+from studies.compare import (
+    COMPARE_GROUPS,
+    PRESETS,
+    compare_cells,
+    compare_methods,
+    run_compare,
+)
 from studies.grid import Cell
 from studies.methods import (
     METHODS,
@@ -122,8 +128,15 @@ def test_cli_presets_and_compare_are_the_registry():
             n: dict(METHODS[n].settings[preset]) for n in names
         }
     # compare's default methods and grid follow the specs
-    assert compare_methods() == tuple(n for n, spec in METHODS.items() if spec.in_compare)
-    assert "ppo" in compare_methods()
+    main, scratch = compare_methods(), compare_methods("from-scratch")
+    assert main == tuple(n for n, s in METHODS.items() if s.in_compare and not s.trains_in_cell)
+    assert scratch == tuple(n for n, s in METHODS.items() if s.in_compare and s.trains_in_cell)
+    assert "ppo" in scratch and "ddpg" in scratch and "sca" in main and "ddpg-shipped" in main
+    with pytest.raises(ValueError, match="group = 'nope' is not known; allowed: main, from-"):
+        compare_methods("nope")
+    (group,) = [p for p in commands["compare"].params if p.name == "group"]
+    assert tuple(group.type.choices) == COMPARE_GROUPS
+    assert {c.method for c in compare_cells(PRESETS["quick"], group="from-scratch")} == set(scratch)
     preset = PRESETS["paper"]
     cells = compare_cells(preset)
     for name in compare_methods():
@@ -167,7 +180,12 @@ def test_the_built_in_specs():
     shipped = {"ddpg-shipped", "ddpg-paper-shipped"}
     assert {n for n, s in METHODS.items() if s.paper_layout_only} == shipped
     assert all(METHODS[n].fixed_seeds == (0, 1, 2) for n in shipped)
-    assert "ddpg-paper" not in compare_methods() and "ddpg+sca" in compare_methods()
+    assert "ddpg-paper" not in compare_methods("from-scratch")
+    assert "ddpg+sca" in compare_methods("from-scratch")
+    # the learners that train in the cell are the from-scratch group's, and only they
+    assert {n for n, s in METHODS.items() if s.trains_in_cell} == {
+        "ddpg", "ddpg-paper", "ddpg+sca", "td3", "sac", "ppo"
+    }  # fmt: skip
     # DDPG, its unshielded twin and the polished DDPG train with the same budget.
     for preset in ("quick", "default", "paper"):
         budget = METHODS["ddpg"].settings[preset]

@@ -35,17 +35,25 @@ RUN_COLUMNS = [
 
 @pytest.fixture(scope="module")
 def quick_compare(tmp_path_factory):
+    """The quick compare of both groups: the main table and the learners from scratch."""
     out = tmp_path_factory.mktemp("compare")
-    runs, summary = run_compare(out, preset="quick", progress=False, echo=lambda *_: None)
-    return out, runs, summary
+    main, summary = run_compare(out, preset="quick", progress=False, echo=lambda *_: None)
+    scratch = tmp_path_factory.mktemp("from-scratch")
+    learners, _ = run_compare(scratch, preset="quick", group="from-scratch", progress=False,
+                              echo=lambda *_: None)  # fmt: skip
+    return out, main, summary, scratch, learners
 
 
 def test_quick_compare_tables(quick_compare):
-    out, runs, summary = quick_compare
+    out, main, summary, scratch, learners = quick_compare
     written = pd.read_csv(out / "runs.csv")
-    assert len(written) == len(runs) and len(pd.read_csv(out / "summary.csv")) == len(summary)
+    assert len(written) == len(main) and len(pd.read_csv(out / "summary.csv")) == len(summary)
     assert set(RUN_COLUMNS) <= set(written.columns)
     assert set(written["method"]) == set(compare_methods())
+    trained = pd.read_csv(scratch / "runs.csv")
+    assert set(trained["method"]) == set(compare_methods("from-scratch"))
+    assert len(trained) == len(learners)
+    written = pd.concat([written, trained], ignore_index=True)
     # the on-policy peer runs in the quick compare: 2 schemes x 2 layouts, its 200 steps
     ppo = written[written["method"] == "ppo"]
     assert len(ppo) == 4 and (ppo["num_slots"] > 0).all() and ppo["no_plan"].isna().all()
@@ -79,7 +87,7 @@ def test_quick_compare_tables(quick_compare):
 
 
 def test_security_of_the_quick_compare(quick_compare):
-    out, runs, _ = quick_compare
+    out, runs, *_ = quick_compare
     table = run_security(out, samples=200, echo=lambda *_: None)
     # every run with a plan (a shipped policy not trained yet is a no_plan row)
     assert len(table) == int((runs["no_plan"].fillna("") == "").sum())

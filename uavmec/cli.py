@@ -393,7 +393,15 @@ def parse_methods(text: str | None) -> tuple[str, ...] | None:
 @study.command("compare")
 @study_options("results/compare")
 @METHODS_OPTION
-def study_compare(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
+@click.option(
+    "--group",
+    type=click.Choice(["main", "from-scratch"]),
+    default="main",
+    show_default=True,
+    help="The default methods: those that plan a layout without training on it (main), or "
+    "the learners that train in each cell at the preset's budget (from-scratch).",
+)
+def study_compare(scenario_file, preset, out_dir, workers, backend, address, methods, group):
     """Every method and scheme on the paper's and seeded random layouts: runs.csv, summary.csv."""
     from studies.compare import run_compare
 
@@ -403,6 +411,7 @@ def study_compare(scenario_file, preset, out_dir, workers, backend, address, met
         scenario=read_scenario(scenario_file),
         preset=preset,
         methods=methods,
+        group=group,
         workers=workers,
         backend=backend,
         address=address,
