@@ -10,6 +10,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from drl.env import GeneralObservationLayout, ObservationLayout, UavMecEnv, observation_layout
+from solvers.safety import ShieldedDecision
 
 
 @pytest.mark.parametrize(
@@ -236,14 +237,18 @@ def test_action_of_clips_a_decision_outside_the_ranges(scenario):
 
 
 def test_an_action_outside_the_box_is_clipped_before_scaling_without_the_layer(scenario):
-    # Without the layer nothing else bounds the step: speed 2 flies V_max delta_t = 10 m, and a
-    # negative speed does not fly backwards.
-    for speed, length in ((2.0, 10.0), (-1.0, 0.0)):
+    # Without the layer nothing else bounds the step: speed 2 flies V_max delta_t = 10 m east, and
+    # a negative speed pointed west does not fly backwards (east from x = 0, into the area, where
+    # the flight box would not stop it); a negative CPU action computes nothing.
+    for speed, azimuth, length in ((2.0, 0.0, 10.0), (-1.0, 0.5, 0.0)):
         env = UavMecEnv(scenario, shield="none")
         env.reset()
-        env.step(_action(env, speed=speed, polar=0.5, azimuth=0.0))
-        step = np.diff(env.export_plan().positions_m, axis=0)[0]
+        env.step(_action(env, speed=speed, polar=0.5, azimuth=azimuth, cpu=-1.0))
+        plan = env.export_plan()
+        step = np.diff(plan.positions_m, axis=0)[0]
+        # 1e-9 m: the step's sines and cosines of pi / 2 round at about 1e-15 of its 10 m.
         assert np.linalg.norm(step) == pytest.approx(length, abs=1e-9)
+        assert_array_equal(plan.cpu_hz[0], 0.0)
 
 
 def test_the_episode_evaluation_reports_the_episode_as_played(scenario):
@@ -326,3 +331,48 @@ def test_a_slot_overspending_by_half_a_joule_is_not_flown_and_reports_nothing(sc
     assert not first and terminated and info["uav_serving"] == 0
     assert info["reward_offload"] == 0.0 and info["cost"] == 0.0
     assert all(info[key] is False for key in info if key.startswith("violates_"))
+
+
+# --- the third run (float32 decisions in action_of, the shielded step's flags) -----------------
+def test_action_of_computes_float32_decisions_in_double_precision(scenario):
+    # A float32 plan's powers and frequencies give the actions of the same values in float64:
+    # action_of converts them before any arithmetic (a float32 array divided by a Python float
+    # stays float32). P_max = 0.1 W and F_max = 123456789 Hz (27 significant bits) are not float32
+    # numbers, so a float32 division would round some actions differently.
+    odd = dataclasses.replace(scenario, max_user_cpu_hz=123456789.0)
+    powers = np.linspace(0.001, odd.max_tx_power_w, 500, dtype=np.float32).reshape(100, 5)
+    cpus = np.linspace(1e6, odd.max_user_cpu_hz, 500, dtype=np.float32).reshape(100, 5)
+    for power_action in ("paper", "shifted"):
+        env = UavMecEnv(odd, shield="none", power_action=power_action)
+        env.reset()
+        here = env.uav_position_m
+        for power, cpu in zip(powers, cpus, strict=True):
+            single = env.action_of(here, power, cpu)
+            assert_array_equal(single, env.action_of(here, power.astype(float), cpu.astype(float)))
+
+
+def _pass_through(scenario, layout_, position_m, remaining_bits, next_position_m, tx_power_w,
+                  cpu_hz, *, scheme):  # fmt: skip
+    """A stand-in safety layer that changes nothing."""
+    unchanged = np.zeros(len(tx_power_w), dtype=bool)
+    return ShieldedDecision(np.asarray(next_position_m, dtype=float),
+                            np.asarray(tx_power_w, dtype=float), np.asarray(cpu_hz, dtype=float),
+                            unchanged, unchanged, False)  # fmt: skip
+
+
+def test_the_shielded_step_flags_what_the_model_finds_in_the_slot_played(scenario, monkeypatch):
+    # The flags are the model's checks of the slot played, not the layer's promise (the property
+    # test of tests/test_env_shield.py reads them to check the layer): with a stand-in layer that
+    # lets everything through, 2.5 m towards the disk from 21 m breaks d_min = 20 m, and the
+    # shielded step flags the slot exactly as the unshielded one does.
+    monkeypatch.setattr("drl.env.shield_decision", _pass_through)
+    edge_x = scenario.eve_centre[0] - scenario.eve_radius_m - 21.0
+    near = dataclasses.replace(scenario, uav_start_m=(edge_x, scenario.eve_centre[1], 100.0))
+    flags = []
+    for shield in ("safe", "none"):
+        env = UavMecEnv(near, shield=shield)
+        env.reset()
+        info = env.step(_action(env, speed=0.25, polar=0.5, azimuth=0.0, power=0.0))[4]
+        flags.append({key: value for key, value in info.items() if key.startswith("violates_")})
+    shielded, unshielded = flags
+    assert shielded == unshielded and shielded["violates_collision"]
