@@ -144,12 +144,15 @@ def demonstration(env: UavMecEnv, plan: Plan, *, seed: int = 0) -> Demonstration
 class CloneConfig:
     """Behaviour cloning of SCA/BCD's actions (all chosen: the paper has no cloning)."""
 
-    epochs: int = 300
-    """Passes over the training layouts' slots."""
+    epochs: int = 100
+    """Passes over the training layouts' slots (measured: on 121 NOMA layouts the validation
+    loss is lowest after 20-60 epochs, and the best checkpoint is kept)."""
     batch_size: int = 256
     """Slots per gradient step."""
-    lr: float = 1e-3
-    """Adam's learning rate."""
+    lr: float = 3e-4
+    """Adam's peak learning rate (measured: at 1e-3 the TDMA clone's output sigmoids saturate
+    within 30 steps, its gradient falls to 1e-9 and it never learns; at 3e-4 both schemes
+    learn)."""
     lr_end: float = 1e-5
     """The learning rate after the last epoch (cosine decay from `lr`)."""
     weight_decay: float = 0.0
@@ -160,15 +163,17 @@ class CloneConfig:
     hidden_sizes: tuple[int, ...] = (128,)
     """The actor's hidden layers ("mlp"; DDPG's are (64, 128, 256, 256, 128, 64)) or its width
     ("user-set": the first entry)."""
-    step_horizon: int = 4
+    step_horizon: int = 8
     """Slots over which the expert's steps are averaged into the motion's target
     (`smoothed_steps`; 1: the expert's own step)."""
-    permute_users: bool = True
+    permute_users: bool = False
     """Show each slot with its users in a random order (the model does not depend on the users'
-    numbering, so a permuted demonstration is a demonstration of the permuted layout)."""
+    numbering, so a permuted demonstration is a demonstration of the permuted layout): for the
+    "mlp" actor (measured: mean cost over SCA/BCD's 1.24 with it, 4.0 without); the "user-set"
+    actor is equivariant, so a permutation changes nothing it learns."""
     validation_layouts: int = 20
     """The dataset's last layouts, kept out of the fit and flown greedily at each checkpoint."""
-    checkpoint_every: int = 25
+    checkpoint_every: int = 10
     """Epochs between checkpoints (and validation flights)."""
     seed: int = 0
     """Seeds the initialisation, the batches and the permutations."""
@@ -205,18 +210,23 @@ def policy_config(**changes):
     )
 
 
-# Fine-tuning by DDPG under the layer (chosen, see the README's "The general policy"): smaller
-# steps and noise than the paper's from-scratch run, since the actor starts near a good policy.
+# Fine-tuning under the layer (chosen, see the README's "The general policy"): TD3's twin
+# critics, smaller steps and noise than the paper's from-scratch run, and a critic that learns
+# the clone's values before the actor moves. Measured on a NOMA clone (validation mean cost
+# 23.33): with one critic, actor_lr 1e-5 and 20 warm-up episodes the first actor updates took it
+# to 74.7; with these settings it reached 21.88 after 70 episodes, then fell back (41-73 by
+# episode 100), so the best checkpoint on the validation layouts is the one kept.
 FINE_TUNING = {
-    "episodes": 200,
-    "actor_lr": 1e-5,
+    "episodes": 100,
+    "actor_lr": 3e-6,
     "critic_lr": 3e-4,
+    "twin_critic": True,
     "noise_start": 0.05,
     "noise_decay": 0.99,
     "noise_end": 0.02,
     "learning_starts": 1_000,
     "buffer_size": 100_000,
-    "critic_warmup_episodes": 20,
+    "critic_warmup_episodes": 40,
     "validation_layouts": 10,
     "checkpoint_every": 10,
 }

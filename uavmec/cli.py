@@ -682,6 +682,8 @@ def general() -> None:
     help="The dataset's last layouts kept out of the fit and flown at each checkpoint "
     "(default: CloneConfig's).",
 )
+@click.option("--lr", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="Adam's peak learning rate (default: CloneConfig's).")  # fmt: skip
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
 @click.option(
@@ -691,7 +693,7 @@ def general() -> None:
     show_default=True,
     help="Torch CPU threads (the log is reproducible per thread count).",
 )
-def general_train(dataset_dir, out_dir, epochs, validation_layouts, seed, resume, threads) -> None:
+def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, resume, threads):
     """Clone SCA/BCD's actions into one policy for any layout; print its validation flights."""
     import dataclasses
 
@@ -707,6 +709,8 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, seed, resume
         config = dataclasses.replace(config, epochs=epochs)
     if validation_layouts is not None:
         config = dataclasses.replace(config, validation_layouts=validation_layouts)
+    if lr is not None:
+        config = dataclasses.replace(config, lr=lr)
     try:
         data = load_dataset(dataset_dir)
         clone(data, config, out_dir, resume=resume)
