@@ -212,10 +212,12 @@ def policy_config(**changes):
 
 # Fine-tuning under the layer (chosen, see the README's "The general policy"): TD3's twin
 # critics, smaller steps and noise than the paper's from-scratch run, and a critic that learns
-# the clone's values before the actor moves. Measured on a NOMA clone (validation mean cost
-# 23.33): with one critic, actor_lr 1e-5 and 20 warm-up episodes the first actor updates took it
-# to 74.7; with these settings it reached 21.88 after 70 episodes, then fell back (41-73 by
-# episode 100), so the best checkpoint on the validation layouts is the one kept.
+# the clone's values before the actor moves. Measured (mean cost on 10 validation layouts): from
+# a clone of 52 NOMA layouts (23.33), one critic, actor_lr 1e-5 and 20 warm-up episodes took it
+# to 74.7 at the first checkpoint after the warm-up; these settings reached 21.88 after 70
+# episodes, then 41-73. From the shipped clones (184 NOMA layouts, 19.92; 130 TDMA, 37.06) they
+# gave 25.4-103 (NOMA) and 110-154 (TDMA) at every checkpoint after the warm-up: no gain, so the
+# shipped policies are the clones.
 FINE_TUNING = {
     "episodes": 100,
     "actor_lr": 3e-6,

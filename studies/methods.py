@@ -710,14 +710,13 @@ register_method(
         paper_layout_only=True,
     )
 )
-register_method(MethodSpec(name="general", run=_general, seeded=False, in_compare=False))
+register_method(MethodSpec(name="general", run=_general, seeded=False))
 register_method(
     MethodSpec(
         name="general+sca",
         run=_general_then_sca,
         settings=_per_preset({"max_iter": 1}, {"max_iter": 4}, {"max_iter": 8}),
         seeded=False,
-        in_compare=False,
     )
 )
 register_method(

@@ -180,6 +180,8 @@ def test_the_built_in_specs():
     shipped = {"ddpg-shipped", "ddpg-paper-shipped"}
     assert {n for n, s in METHODS.items() if s.paper_layout_only} == shipped
     assert all(METHODS[n].fixed_seeds == (0, 1, 2) for n in shipped)
+    # the shipped policies, zero-shot on every layout and polished, are in the main table
+    assert {"general", "general+sca", "sca", "shared-hover"} <= set(compare_methods())
     assert "ddpg-paper" not in compare_methods("from-scratch")
     assert "ddpg+sca" in compare_methods("from-scratch")
     # the learners that train in the cell are the from-scratch group's, and only they

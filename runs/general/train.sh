@@ -20,5 +20,12 @@ resume=()
 if [[ -f "${out}/checkpoint.pt" ]]; then
     resume=(--resume)
 fi
-uavmec general train --dataset "${data}" --out "${out}" --threads 1 "${resume[@]}"
+# NOMA at a peak learning rate of 1e-3 (best validation cost / SCA/BCD 1.104, against 1.120 at
+# CloneConfig's 3e-4); TDMA at 3e-4 (at 1e-3 its output sigmoids saturate and it never learns).
+lr=()
+if [[ "${scheme}" == noma ]]; then
+    lr=(--lr 1e-3)
+fi
+uavmec general train --dataset "${data}" --out "${out}" --threads 1 "${lr[@]}" "${resume[@]}"
 cp "${data}/dataset.json" "${out}/dataset.json"
+printf 'runs/general/train.sh %s %s\n' "${scheme}" "${layouts}" > "${out}/command.txt"
