@@ -450,44 +450,44 @@ for _name, _summary in (
     _figure_command(_name, _summary)
 
 
-@study.command("scale")
-@study_options("results/scale")
-@METHODS_OPTION
-def study_scale(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
-    """Cost and runtime of SCA/BCD and DDPG against K and the UAV's energy budget."""
-    from studies.scale import run_scale
+def _own_methods_study(name: str, module: str, function: str, summary: str):
+    """A study verb whose methods default to its own (`--methods` replaces them): `function`
+    of `module`, called with the shared study options."""
 
-    kwargs = {} if methods is None else {"methods": methods}
-    _run_study(
-        run_scale,
-        out_dir=out_dir,
-        scenario=read_scenario(scenario_file),
-        preset=preset,
-        workers=workers,
-        backend=backend,
-        address=address,
-        **kwargs,
-    )
+    @study.command(name, help=summary)
+    @study_options(f"results/{name}")
+    @METHODS_OPTION
+    def command(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
+        import importlib
+
+        run = getattr(importlib.import_module(module), function)
+        kwargs = {} if methods is None else {"methods": methods}
+        _run_study(
+            run,
+            out_dir=out_dir,
+            scenario=read_scenario(scenario_file),
+            preset=preset,
+            workers=workers,
+            backend=backend,
+            address=address,
+            **kwargs,
+        )
+
+    return command
 
 
-@study.command("generalise")
-@study_options("results/generalise")
-@METHODS_OPTION
-def study_generalise(scenario_file, preset, out_dir, workers, backend, address, methods) -> None:
-    """The shipped general policy on held-out layouts against SCA/BCD and shared-hover."""
-    from studies.generalise import run_generalise
-
-    kwargs = {} if methods is None else {"methods": methods}
-    _run_study(
-        run_generalise,
-        out_dir=out_dir,
-        scenario=read_scenario(scenario_file),
-        preset=preset,
-        workers=workers,
-        backend=backend,
-        address=address,
-        **kwargs,
-    )
+_own_methods_study(
+    "scale",
+    "studies.scale",
+    "run_scale",
+    "Cost and runtime of SCA/BCD and DDPG against K and the UAV's energy budget.",
+)
+_own_methods_study(
+    "generalise",
+    "studies.generalise",
+    "run_generalise",
+    "The shipped general policy on held-out layouts against SCA/BCD and shared-hover.",
+)
 
 
 def _finished_study_option(what: str):
