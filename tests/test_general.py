@@ -124,3 +124,28 @@ def test_training_and_held_out_layout_seeds_are_disjoint():
     for seed in (0, 19, HELD_OUT_LAYOUT_SEEDS.stop - 1):
         with pytest.raises(ValueError, match=f"layout seed {seed} is not a training seed"):
             check_training_seed(seed)
+
+
+@pytest.mark.parametrize("scheme", ["noma", "tdma"])
+def test_the_shipped_general_policies_plan_held_out_layouts_and_name_their_data(scheme):
+    import json
+    from pathlib import Path
+
+    from drl import greedy_episode, load_agent
+    from drl.general import HELD_OUT_LAYOUT_SEEDS
+    from model.evaluate import evaluate
+    from model.scenario import with_random_users
+
+    run = Path(__file__).resolve().parent.parent / "runs" / "general" / scheme
+    agent = load_agent(run / "best_policy.pt")
+    assert agent.scheme == scheme and agent.config.observation == "general"
+    # The files beside it say what made it: the clone's config names the dataset's checksum.
+    config = json.loads((run / "config.json").read_text())
+    dataset = json.loads((run / "dataset.json").read_text())
+    assert config["dataset_sha256"] == dataset["sha256"]
+    assert config["dataset_layouts"] == dataset["layouts"]
+    assert dataset["command"].startswith("uavmec dataset build --layouts ")
+    for seed in HELD_OUT_LAYOUT_SEEDS[:2]:
+        scenario = with_random_users(agent.scenario, seed)
+        episode = greedy_episode(agent, scenario, scheme)
+        assert evaluate(scenario, episode.plan, scheme).feasible
