@@ -112,6 +112,10 @@ class DDPGConfig:
     critic_warmup_episodes: int = 0
     """Episodes at the start in which only the critic and its target learn (chosen, for a run
     from `initial_policy`: a fresh critic's gradient would first undo what the actor knows)."""
+    clone_alpha: float | None = None
+    """With `initial_policy`: keep the actor near the initial one as TD3+BC does (Fujimoto and
+    Gu, 2021), its loss -lambda Q(s, mu(s)) + |mu(s) - mu_0(s)|^2 with lambda = alpha / mean |Q|
+    and mu_0 the initial actor (frozen); None is DDPG's loss -Q."""
     validation_layouts: int = 0
     """With `random_layout` and the general observation: judge each checkpoint's greedy policy
     by its mean cost over this many fixed validation layouts (`drl.general.
@@ -124,6 +128,13 @@ class DDPGConfig:
         for name in ("critic_warmup_episodes", "validation_layouts"):
             if getattr(self, name) < 0:
                 raise ValueError(f"DDPGConfig.{name} = {getattr(self, name)!r}; allowed: >= 0")
+        if self.clone_alpha is not None and not (
+            self.initial_policy is not None and self.clone_alpha > 0.0
+        ):
+            raise ValueError(
+                f"DDPGConfig.clone_alpha = {self.clone_alpha!r}; allowed: None, or > 0 with an "
+                "initial_policy"
+            )
         if self.validation_layouts and not (self.random_layout and self.observation == "general"):
             raise ValueError(
                 "DDPGConfig.validation_layouts needs random_layout and the 'general' observation"
@@ -219,6 +230,9 @@ class DDPGAgent:
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         critics = [self.critic]
+        # The actor the loss stays near with `clone_alpha` (`drl.runs.train` sets it from
+        # `initial_policy`); None: DDPG's own loss.
+        self.reference_actor: torch.nn.Module | None = None
         self.critic2 = self.critic2_target = None
         if config.twin_critic:
             self.critic2 = Critic(*sizes).to(self.device)
@@ -284,7 +298,15 @@ class DDPGAgent:
             # dQ/da at a = mu(s), passed back through the actor. The critic's own weights get
             # no gradient here.
             with frozen(self.critic):
-                actor_loss = -self.critic(batch.observations, self.actor(batch.observations)).mean()
+                proposed = self.actor(batch.observations)
+                value = self.critic(batch.observations, proposed)
+                if self.reference_actor is None:
+                    actor_loss = -value.mean()
+                else:  # TD3+BC's loss around the initial actor (DDPGConfig.clone_alpha)
+                    with torch.no_grad():
+                        anchor = self.reference_actor(batch.observations)
+                    scale = c.clone_alpha / value.abs().mean().detach().clamp(min=1e-12)
+                    actor_loss = -scale * value.mean() + mse_loss(proposed, anchor)
             if update_actor:
                 self.actor_optimizer.zero_grad()
                 actor_loss.backward()

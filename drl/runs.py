@@ -315,8 +315,8 @@ def train(
     env.np_random = np.random.default_rng(env_seed)
     inputs = observation_size(k, config.observation)
     agent = DDPGAgent(inputs, action_size(k), config)
-    if config.initial_policy is not None and not resume:
-        _start_from_policy(agent, Path(config.initial_policy), scenario, config)
+    if config.initial_policy is not None:
+        _start_from_policy(agent, Path(config.initial_policy), scenario, config, resume=resume)
     buffer = ReplayBuffer(
         config.buffer_size,
         inputs,
@@ -485,9 +485,12 @@ def train(
     return TrainingRun(out, episodes_done, steps, load_agent(out / POLICY_FILE, config.device))
 
 
-def _start_from_policy(agent, path: Path, scenario: Scenario, config: DDPGConfig) -> None:
-    """Copy the actor of the policy file `path` into the agent's actor and target actor;
-    ValueError naming both where the policy is not one this run's actor can be."""
+def _start_from_policy(agent, path: Path, scenario: Scenario, config: DDPGConfig, *,
+                       resume: bool) -> None:  # fmt: skip
+    """Copy the actor of the policy file `path` into the agent's actor and target actor (a new
+    run; a resumed one has its own) and, with `DDPGConfig.clone_alpha`, keep it as the actor the
+    loss stays near; ValueError naming both where the policy is not one this run's actor can
+    be."""
     initial = load_agent(path, config.device)
     check_policy_fits(initial, scenario)
     mine = (config.observation, config.actor, config.hidden_sizes)
@@ -497,6 +500,10 @@ def _start_from_policy(agent, path: Path, scenario: Scenario, config: DDPGConfig
             f"initial_policy {path} observes {theirs[0]!r} with a {theirs[1]!r} actor of hidden "
             f"sizes {theirs[2]}; this run's are {mine[0]!r}, {mine[1]!r} and {mine[2]}"
         )
+    if config.clone_alpha is not None:
+        agent.reference_actor = initial.actor  # frozen by load_agent
+    if resume:
+        return
     state = initial.actor.state_dict()
     agent.actor.load_state_dict(state)
     agent.actor_target.load_state_dict(state)

@@ -149,3 +149,47 @@ def test_the_shipped_general_policies_plan_held_out_layouts_and_name_their_data(
         scenario = with_random_users(agent.scenario, seed)
         episode = greedy_episode(agent, scenario, scheme)
         assert evaluate(scenario, episode.plan, scheme).feasible
+
+
+def test_the_clone_term_is_td3_bc_around_the_initial_actor():
+    import copy
+
+    import torch
+    from torch.nn.functional import mse_loss
+
+    from drl.buffer import ReplayBatch
+    from drl.ddpg import DDPGAgent, DDPGConfig
+    from drl.env import action_size
+
+    with pytest.raises(ValueError, match=r"clone_alpha = 2\.5; allowed: None, or > 0 with an"):
+        DDPGConfig(clone_alpha=2.5)
+    torch.manual_seed(0)
+    alpha = 1e-3
+    # The critic steps first in an update; at a learning rate of 1e-12 it stays where the
+    # expected loss below is computed (Adam moves each weight by about the rate).
+    config = DDPGConfig(observation="general", actor="user-set", hidden_sizes=(16,),
+                        initial_policy="unused.pt", clone_alpha=alpha, critic_lr=1e-12,
+                        actor_lr=1e-2)  # fmt: skip
+    inputs, outputs = observation_size(5, "general"), action_size(5)
+    agent = DDPGAgent(inputs, outputs, config)
+    reference = copy.deepcopy(agent.actor).requires_grad_(False)
+    with torch.no_grad():
+        for parameter in reference.parameters():
+            parameter.add_(0.3 * torch.randn_like(parameter))
+    agent.reference_actor = reference
+    batch = ReplayBatch(torch.rand(8, inputs) * 2 - 1, torch.rand(8, outputs), torch.rand(8, 1),
+                        torch.rand(8, inputs) * 2 - 1, torch.zeros(8, 1))  # fmt: skip
+    with torch.no_grad():
+        proposed = agent.actor(batch.observations)
+        value = agent.critic(batch.observations, proposed)
+        expected = -alpha / value.abs().mean() * value.mean() + mse_loss(
+            proposed, reference(batch.observations)
+        )
+    before = mse_loss(proposed, reference(batch.observations))
+    _, actor_loss = agent.update(batch)
+    # The loss is TD3+BC's, written out here; and at a small alpha it pulls the actor towards
+    # the reference (the critic's term is scaled to about alpha).
+    assert float(actor_loss) == pytest.approx(float(expected), rel=1e-6)
+    with torch.no_grad():
+        after = mse_loss(agent.actor(batch.observations), reference(batch.observations))
+    assert after < before
