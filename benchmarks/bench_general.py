@@ -6,7 +6,7 @@ Side by side in one run, one torch thread, for each scheme with a shipped policy
 (``runs/general/<scheme>/best_policy.pt``):
 
 - one decision: the actor's forward pass on one observation (`TrainedAgent.greedy_action`),
-  median of 2000 (target <= 1 ms);
+  median of 2000, timed as the studies time `decision_time_us` (target <= 1 ms);
 - a whole plan: `drl.greedy_episode` on a held-out layout, the environment and the safety layer
   included (target <= 0.5 s), median over `--layouts` layouts;
 - SCA/BCD's solve on the first `--sca-layouts` of the same layouts (`solvers.sca.optimize`, its
@@ -28,20 +28,9 @@ import torch
 from drl import BEST_POLICY_FILE, greedy_episode, load_agent
 from drl.general import HELD_OUT_LAYOUT_SEEDS
 from model.scenario import Scenario, with_random_users
+from studies.methods import _decision_time_us as decision_time_us  # the studies' own timing
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def decision_time_us(agent, observation: np.ndarray, repeat: int = 2000) -> float:
-    """Median time of one greedy action, in microseconds."""
-    for _ in range(50):
-        agent.greedy_action(observation)
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        agent.greedy_action(observation)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times) * 1e6
 
 
 def main() -> None:
@@ -76,7 +65,9 @@ def main() -> None:
             slots.append(episode.plan.num_slots)
             costs.append(episode.evaluation.cost)
         observation = np.zeros(agent.actor.input_size, dtype=np.float32)
-        decision = decision_time_us(agent, observation)
+        for _ in range(50):  # warm torch's kernels up first
+            agent.greedy_action(observation)
+        decision = decision_time_us(agent.greedy_action, observation, repeat=2000)
         sca_s, ratios = [], []
         for i, seed in enumerate(seeds[: args.sca_layouts]):
             result = optimize(with_random_users(base, seed), scheme, SCASettings())

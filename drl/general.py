@@ -281,7 +281,10 @@ def user_permutation_indices(num_users: int, permutations: np.ndarray):
 def step_of_actions(actions):
     """The UAV's step of motion actions (..., 3) as a vector in units of V_max delta_t: the
     action scaling's (v, theta, phi) in Cartesian form, where nearby actions mean nearby steps
-    (the azimuth wraps around, and a hover has no angles)."""
+    (the azimuth wraps around, and a hover has no angles).
+
+    eq. (x0)-(z0) of `model.geometry.spherical_step_m`, written again in torch because the
+    cloning loss needs its gradient; `tests/test_general.py` holds the two equal."""
     import torch
 
     speed, polar, azimuth = (

@@ -382,24 +382,37 @@ def _ddpg(shield: str) -> MethodFunction:
 _POLISH_SETTINGS = frozenset({"max_iter"})
 
 
+def _split_polish(settings: dict) -> tuple[dict, dict]:
+    """A polished method's settings as (the learner's, SCA/BCD's: `_POLISH_SETTINGS`)."""
+    learner = {k: v for k, v in settings.items() if k not in _POLISH_SETTINGS}
+    polish = {k: v for k, v in settings.items() if k in _POLISH_SETTINGS}
+    return learner, polish
+
+
+def _polish(scenario: Scenario, scheme: str, seed: int, plan, polish: dict):
+    """SCA/BCD from a learner's (feasible) plan: its result and its history as CSV text."""
+    from solvers.sca import SCASettings, optimize
+
+    result = optimize(scenario, scheme, SCASettings(seed=seed, **polish), start=plan)
+    history = io.StringIO()
+    result.history_frame().to_csv(history, index=False)
+    return result, history.getvalue()
+
+
 def _ddpg_then_sca(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
     """Shielded DDPG trained in the cell, its greedy plan (feasible by the safety layer)
     polished by SCA/BCD (`optimize(start=...)`). Its solve time is training plus polish."""
     from drl import DDPGConfig
-    from solvers.sca import SCASettings, optimize
 
-    learner = {k: v for k, v in settings.items() if k not in _POLISH_SETTINGS}
-    polish = {k: v for k, v in settings.items() if k in _POLISH_SETTINGS}
+    learner, polish = _split_polish(settings)
     config = DDPGConfig(seed=seed, **learner)
     episode, training_s, decision_us, log = _trained_ddpg(scenario, scheme, config)
-    result = optimize(scenario, scheme, SCASettings(seed=seed, **polish), start=episode.plan)
-    history = io.StringIO()
-    result.history_frame().to_csv(history, index=False)
+    result, history = _polish(scenario, scheme, seed, episode.plan, polish)
     return MethodRun(
         result.plan,
         training_s + result.timings.total_s,
         decision_us,
-        files={"train_log.csv": log, "history.csv": history.getvalue()},
+        files={"train_log.csv": log, "history.csv": history},
     )
 
 
@@ -498,19 +511,14 @@ def _general(scenario: Scenario, scheme: str, seed: int, settings: dict) -> Meth
 def _general_then_sca(scenario: Scenario, scheme: str, seed: int, settings: dict) -> MethodRun:
     """The general policy's plan (feasible by the safety layer) polished by SCA/BCD with a
     budget of `max_iter` rounds; its time to a plan is both."""
-    from solvers.sca import SCASettings, optimize
-
-    polish = {k: v for k, v in settings.items() if k in _POLISH_SETTINGS}
-    learner = {k: v for k, v in settings.items() if k not in _POLISH_SETTINGS}
+    learner, polish = _split_polish(settings)
     plan, plan_s, decision_us, training_s = _general_plan(scenario, scheme, learner)
-    result = optimize(scenario, scheme, SCASettings(seed=seed, **polish), start=plan)
-    history = io.StringIO()
-    result.history_frame().to_csv(history, index=False)
+    result, history = _polish(scenario, scheme, seed, plan, polish)
     return MethodRun(
         result.plan,
         plan_s + result.timings.total_s,
         decision_us,
-        files={"history.csv": history.getvalue()},
+        files={"history.csv": history},
         training_time_s=training_s,
     )
 

@@ -193,3 +193,18 @@ def test_the_clone_term_is_td3_bc_around_the_initial_actor():
     with torch.no_grad():
         after = mse_loss(agent.actor(batch.observations), reference(batch.observations))
     assert after < before
+
+
+def test_the_cloning_step_is_the_models_spherical_step():
+    import torch
+
+    from drl.general import step_of_actions
+    from model.geometry import spherical_step_m
+
+    s = Scenario()
+    actions = np.random.default_rng(0).random((50, 3))
+    scale = s.max_speed_mps * s.slot_s
+    steps = step_of_actions(torch.as_tensor(actions)).numpy() * scale
+    model = spherical_step_m(np.zeros(3), actions[:, 0] * s.max_speed_mps, np.pi * actions[:, 1],
+                             2 * np.pi * actions[:, 2], s.slot_s)  # fmt: skip
+    np.testing.assert_allclose(steps, model, rtol=1e-12, atol=1e-12 * scale)
