@@ -62,7 +62,7 @@ from model.computing import (
 )
 from model.cost import average_cost
 from model.geometry import segment_distance_to_disk_m, speed_mps
-from model.rates import least_secure_power_w, sic_decoded_after
+from model.rates import EveChannels, least_secure_power_w, sic_decoded_after
 from model.transition import (
     Layout,
     SlotFlows,
@@ -103,7 +103,7 @@ class ShieldedDecision(NamedTuple):
     cpu_hz: np.ndarray  # (K,) f_k(n) [Hz]
     raised: np.ndarray  # (K,) bool: a transmitter whose power the layer raised to be secure
     silenced: np.ndarray  # (K,) bool: a transmitter the layer silenced
-    moved: bool  # the layer changed the UAV's step
+    moved: bool | np.ndarray  # the layer changed the UAV's step ((B,) for a batch)
 
 
 def max_secrecy_passes(num_users: int) -> int:
@@ -140,26 +140,73 @@ def _allowed(scenario, position_m, next_position_m) -> np.ndarray:
 
 def safe_next_position(scenario, position_m, next_position_m) -> tuple[np.ndarray, bool]:
     """The allowed end of the UAV's step nearest the proposed one (step 2 of the module
-    docstring), and whether it differs. `position_m` must itself be allowed. [m]"""
+    docstring), and whether it differs. `position_m` must itself be allowed. [m]
+
+    Both positions may carry leading batch axes (..., 3); the ends and the flags (...,) then
+    come back for each step, exactly as one call per step would give them.
+    """
     here = np.asarray(position_m, dtype=float)
     proposed = np.asarray(next_position_m, dtype=float)
-    end = _allowed_end(scenario, here, proposed)
-    return end, bool((end != proposed).any())
+    if here.ndim == 1 and proposed.ndim == 1:
+        end = _allowed_end(scenario, here, proposed)
+        return end, bool((end != proposed).any())
+    here, proposed = np.broadcast_arrays(here, proposed)
+    end = _allowed_ends(scenario, here.reshape(-1, 3), proposed.reshape(-1, 3))
+    end = end.reshape(proposed.shape)
+    return end, (end != proposed).any(axis=-1)
 
 
-def _allowed_end(scenario, here, proposed) -> np.ndarray:
+def _shortened_and_boxed(scenario, here, proposed) -> np.ndarray:
+    """The step shortened to V_max delta_t and its end kept in the flight box (3,)."""
     s = scenario
     step = proposed - here
     longest = s.max_speed_mps * s.slot_s
     length = float(np.sqrt(step @ step))
     # Within the model's tolerance a step is left as it is, so that the layer is idempotent.
     end = here + step * (longest / length) if excess_over(length, longest) > 0.0 else proposed
-    low = np.array([0.0, 0.0, s.min_altitude_m])
-    high = np.array([s.area_m[0], s.area_m[1], s.max_altitude_m])
     # Into the box: q_S(n) is in it, so this never lengthens the step, and speed and box hold.
-    end = np.minimum(np.maximum(end, low), high)
-    if _clears(s, here, end):
+    return np.minimum(np.maximum(end, _box_low(s)), _box_high(s))
+
+
+def _box_low(scenario) -> np.ndarray:
+    return np.array([0.0, 0.0, scenario.min_altitude_m])
+
+
+def _box_high(scenario) -> np.ndarray:
+    return np.array([scenario.area_m[0], scenario.area_m[1], scenario.max_altitude_m])
+
+
+def _allowed_end(scenario, here, proposed) -> np.ndarray:
+    end = _shortened_and_boxed(scenario, here, proposed)
+    if _clears(scenario, here, end):
         return end
+    return _end_clear_of_disk(scenario, here, end)
+
+
+def _allowed_ends(scenario, here, proposed) -> np.ndarray:
+    """`_allowed_end` of each row of (B, 3) steps, batched where it is arithmetic.
+
+    The length of a step is taken, as in `_allowed_end`, by a dot product, whose rounding may
+    differ from a batched sum of squares by an ulp: only steps that the batched length puts
+    within a relative 1e-10 of V_max delta_t or beyond (the tolerance is 1e-9) go through
+    `_shortened_and_boxed` one by one, so every row ends exactly as `_allowed_end` ends it.
+    """
+    s = scenario
+    step = proposed - here
+    longest = s.max_speed_mps * s.slot_s
+    near_limit = np.add.reduce(step * step, axis=-1) > (longest * (1.0 + 1e-10)) ** 2
+    end = np.minimum(np.maximum(proposed, _box_low(s)), _box_high(s))
+    for row in np.flatnonzero(near_limit):
+        end[row] = _shortened_and_boxed(s, here[row], proposed[row])
+    for row in np.flatnonzero(~_clears(s, here, end)):
+        end[row] = _end_clear_of_disk(s, here[row], end[row])
+    return end
+
+
+def _end_clear_of_disk(scenario, here, end) -> np.ndarray:
+    """The allowed end nearest `end` (3,), a step end within reach and in the box whose
+    flight from `here` comes closer than d_min to the eavesdropper's disk."""
+    s = scenario
     # An end closer than d_min is pushed out along the normal from the disk's nearest point to
     # d_min: the nearest point at that distance, so the nearest allowed end if its flight clears.
     nearest, normal = _nearest_and_normal(s, end)
@@ -240,6 +287,22 @@ def _farther_out(scenario, here, nearest, normal, out_m: float):
     return farther[allowed[0]] if allowed.size else None
 
 
+def _as_rows(layout_: Layout, batch: int) -> Layout:
+    """A batch of layouts for `batch` rows: a stacked one as it is (B rows, or one that numpy
+    broadcasts), one layout as a batch of one that every row shares."""
+    if layout_.users_xy_m.ndim == 3:
+        if layout_.users_xy_m.shape[0] not in (1, batch):
+            raise ValueError(
+                f"a batch of {layout_.users_xy_m.shape[0]} layouts for {batch} decisions; "
+                "allowed: one layout, or one per decision"
+            )
+        return layout_
+    return Layout(
+        layout_.users_xy_m[None],
+        EveChannels(*(np.asarray(part)[None] for part in layout_.eve)),
+    )
+
+
 def secure_powers(
     scenario, layout_: Layout, gain_to_uav, tx_power_w, *, scheme: str
 ) -> tuple[np.ndarray, SlotRates]:
@@ -249,55 +312,63 @@ def secure_powers(
     the users decoded before it (NOMA); at E its power only adds interference. So the raise is
     checked against the model's rates only where such a secure user exists.
 
+    Batched, the rows run their passes side by side (one pass of each row per round); a row at
+    its fixed point stays there, so each row ends exactly where a call for it alone would.
+
     Parameters
     ----------
+    layout_ : Layout
+        The users' positions and E's bounds: one layout, or (B rows) one per decision
+        (`model.transition.stack_layouts`).
     gain_to_uav : numpy.ndarray
-        (K,) h_{k,S} at q_S(n) (`model.transition.gains_to_uav`).
+        (K,) or (B, K) h_{k,S} at q_S(n) (`model.transition.gains_to_uav`).
     tx_power_w : numpy.ndarray
-        (K,) the proposed powers, within [0, P_max], zero for idle users. [W]
+        (K,) or (B, K) the proposed powers, within [0, P_max], zero for idle users. [W]
     """
     s = scenario
     share = time_share(scheme, s.num_users)
-    # [l, k]: k is decoded after l at S, so k's power interferes with l's signal.
-    interferes = sic_decoded_after(gain_to_uav) if scheme == "noma" else None
     power = np.array(tx_power_w, dtype=float)
+    single = power.ndim == 1
+    power = power.reshape(-1, s.num_users)
+    gain = np.asarray(gain_to_uav, dtype=float).reshape(power.shape)
+    layouts = _as_rows(layout_, power.shape[0])
+    # [b, l, k]: k is decoded after l at S, so k's power interferes with l's signal.
+    interferes = sic_decoded_after(gain) if scheme == "noma" else None
     # Users E can sit on first (module docstring): silencings, within the pass bound.
-    power[np.isposinf(layout_.eve.user_gain_ub)] = 0.0
-    rates = None  # the rates at `power`, where a pass has them already
+    power[np.isposinf(layouts.eve.user_gain_ub) & (power != 0.0)] = 0.0
+    each = np.arange(power.shape[0])
     for _ in range(max_secrecy_passes(s.num_users)):
-        if rates is None:
-            rates = slot_rates(
-                s, layout_, gain_to_uav, power, scheme=scheme, decoded_after=interferes
-            )
+        rates = slot_rates(s, layouts, gain, power, scheme=scheme, decoded_after=interferes)
         sending = power > 0.0
         shortfall = secrecy_shortfall_bps(rates.secrecy_bps, s) * sending
-        if not shortfall.any():
+        going = shortfall.any(axis=-1)
+        if not going.any():
+            if single:
+                return power[0], SlotRates(*(part[0] for part in rates))
             return power, rates
-        user = int(shortfall.argmax())
+        user = shortfall.argmax(axis=-1)  # the user furthest below, the first of equals
+        now = power[each, user]
         # The user's own least power only: the closed form is elementwise.
         least = least_secure_power_w(
-            rates.sinr_at_uav[user], rates.sinr_at_eve[user], power[user],
+            rates.sinr_at_uav[each, user], rates.sinr_at_eve[each, user], now,
             s.min_secrecy_rate_bps, s.bandwidth_hz, share,
         )  # fmt: skip
         # A raise must raise: were a user insecure at its own least power by rounding, it is
         # silenced rather than raised again (which keeps the pass bound).
-        if power[user] < least <= s.max_tx_power_w:
+        raised = (now < least) & (least <= s.max_tx_power_w)
+        exposed = sending & (shortfall == 0.0)
+        if interferes is not None:
+            exposed &= interferes[each, :, user]
+        checked = going & raised & exposed.any(axis=-1)
+        if checked.any():
             trial = power.copy()
-            trial[user] = least
-            exposed = sending & (shortfall == 0.0)
-            if interferes is not None:
-                exposed &= interferes[:, user]
-            if not exposed.any():
-                power, rates = trial, None
-                continue
+            trial[each, user] = np.where(checked, least, now)
             trial_rates = slot_rates(
-                s, layout_, gain_to_uav, trial, scheme=scheme, decoded_after=interferes
+                s, layouts, gain, trial, scheme=scheme, decoded_after=interferes
             )
-            if (secrecy_shortfall_bps(trial_rates.secrecy_bps[exposed], s) == 0.0).all():
-                power, rates = trial, trial_rates
-                continue
-        power[user] = 0.0
-        rates = None
+            kept_secure = secrecy_shortfall_bps(trial_rates.secrecy_bps, s) == 0.0
+            raised &= ~checked | (kept_secure | ~exposed).all(axis=-1)
+        power[each, user] = np.where(going, np.where(raised, least, 0.0), now)
     raise AssertionError("secure_powers: no fixed point within the proven number of passes")
 
 
@@ -306,20 +377,29 @@ def safe_powers(scenario, layout_: Layout, position_m, tx_power_w, *, scheme: st
     of the module docstring), the UAV at `position_m` (3,) [m]. [W]
 
     `tx_power_w` (K,) must lie in [0, P_max] and be zero for idle users: heuristics pass P_max
-    for every user with data and get the transmitters they can keep.
+    for every user with data and get the transmitters they can keep. Batched: `position_m`
+    (B, 3), `tx_power_w` (B, K) and one layout or B (as `secure_powers`), each row exactly as a
+    call of its own.
     """
     s = scenario
-    gain_to_uav = gains_to_uav(s, layout_, position_m)
     power = np.array(tx_power_w, dtype=float)
+    single = power.ndim == 1
+    power = power.reshape(-1, s.num_users)
+    layouts = _as_rows(layout_, power.shape[0])
+    gain_to_uav = gains_to_uav(s, layouts, np.asarray(position_m, dtype=float).reshape(-1, 3))
+    each = np.arange(power.shape[0])
     for _ in range(s.num_users + 1):
-        power, rates = secure_powers(s, layout_, gain_to_uav, power, scheme=scheme)
+        # A row within F_S^max is at a fixed point of step 3: a further call leaves it.
+        power, rates = secure_powers(s, layouts, gain_to_uav, power, scheme=scheme)
         credited_bits = offloaded_bits(rates.secrecy_bps * (power > 0.0), s.slot_s)
         server_cpu = uav_cpu_hz(credited_bits, s.slot_s, s.uav_cycles_per_bit)
-        if excess_over(np.add.reduce(server_cpu), s.max_uav_cpu_hz) == 0.0:
+        over = excess_over(np.add.reduce(server_cpu, axis=-1), s.max_uav_cpu_hz) > 0.0
+        if not over.any():
             break
-        sending = np.flatnonzero(power)
-        power[sending[int(np.argmin(server_cpu[sending]))]] = 0.0
-    return power
+        # The smallest contributor of each row over F_S^max, the first of equals.
+        smallest = np.where(power > 0.0, server_cpu, np.inf).argmin(axis=-1)
+        power[each[over], smallest[over]] = 0.0
+    return power[0] if single else power
 
 
 def shield_decision(
@@ -333,19 +413,21 @@ def shield_decision(
     *,
     scheme: str,
 ) -> ShieldedDecision:
-    """The safety layer for one slot (every step of the module docstring).
+    """The safety layer for one slot (every step of the module docstring), or for a batch of
+    slots side by side (each row as a call of its own: a vectorised environment's slot).
 
     Parameters
     ----------
     scenario : Scenario
     layout_ : Layout
-        The users' positions and the eavesdropper's bounds (`model.transition.layout`).
+        The users' positions and the eavesdropper's bounds (`model.transition.layout`); for a
+        batch, one shared layout or one per row (`model.transition.stack_layouts`).
     position_m : array_like
-        (3,) q_S(n), allowed itself. [m]
+        (3,) or (B, 3) q_S(n), allowed itself. [m]
     remaining_bits : array_like
-        (K,) L_k(n): who holds data. [bit]
+        (K,) or (B, K) L_k(n): who holds data. [bit]
     next_position_m, tx_power_w, cpu_hz : array_like
-        The proposed q_S(n+1) (3,) [m], p_k(n) (K,) [W] and f_k(n) (K,) [Hz].
+        The proposed q_S(n+1) (3,) [m], p_k(n) (K,) [W] and f_k(n) (K,) [Hz], or (B, ...).
     scheme : {"noma", "tdma"}
     """
     s = scenario
