@@ -475,20 +475,15 @@ class UavMecEnv(gym.Env):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         s = self.episode_scenario
-        slices = self.action_layout
         a = np.asarray(action, dtype=float)
         if not np.isfinite(a).all():
             raise ValueError(f"action = {a!r} has non-finite entries; allowed: numbers in [0, 1]")
         a = np.clip(a, 0.0, 1.0)
-        speed, polar, azimuth = a[slices.motion] * self._motion_scale
-        tx_power_w = self._power_of(a[slices.power])
-        cpu_hz = a[slices.cpu] * self._cpu_scale
-
         state = self._state
-        heading = spherical_step_m(state.position_m, speed, polar, azimuth, s.slot_s)
-        next_position = np.clip(heading, self._box_low, self._box_high)
-        clipped_altitude = bool(heading[2] != next_position[2])
-        clipped_area = bool(heading[0] != next_position[0] or heading[1] != next_position[1])
+        next_position, tx_power_w, cpu_hz, clipped_altitude, clipped_area = self._proposal(
+            a, state.position_m
+        )
+        clipped_altitude, clipped_area = bool(clipped_altitude), bool(clipped_area)
         if self.shield == "safe":
             return self._shielded_step(
                 a, next_position, tx_power_w, cpu_hz, clipped_altitude, clipped_area
@@ -638,6 +633,21 @@ class UavMecEnv(gym.Env):
             self._state.position_m, decision, np.zeros(self.action_layout.size, np.float32)
         )
 
+    def _proposal(self, action, position_m):
+        """The decision an action in [0, 1] proposes from `position_m`, before any layer: the
+        action table's scaling, the step by eq. (x0)-(z0) and the flight box's projection, with
+        whether the projection changed the altitude and the area position. Broadcasts over
+        leading batch axes (a vectorised environment's slot)."""
+        slices = self.action_layout
+        speed, polar, azimuth = np.moveaxis(action[..., slices.motion] * self._motion_scale, -1, 0)
+        tx_power_w = self._power_of(action[..., slices.power])
+        cpu_hz = action[..., slices.cpu] * self._cpu_scale
+        heading = spherical_step_m(position_m, speed, polar, azimuth, self.scenario.slot_s)
+        next_position = np.clip(heading, self._box_low, self._box_high)
+        clipped_altitude = heading[..., 2] != next_position[..., 2]
+        clipped_area = (heading[..., :2] != next_position[..., :2]).any(axis=-1)
+        return next_position, tx_power_w, cpu_hz, clipped_altitude, clipped_area
+
     def _power_of(self, power_action: np.ndarray) -> np.ndarray:
         """p_k(n) of power actions in [0, 1]: the action table's scaling. [W]"""
         t = self.silence_threshold
@@ -699,34 +709,39 @@ class UavMecEnv(gym.Env):
 
     # --- helpers ------------------------------------------------------------------------------
     def _observation(self, state: SlotState, secrecy_rate_bps) -> np.ndarray:
-        if self.observation == "general":
-            return self._general_observation(state, secrecy_rate_bps)
-        s = self.episode_scenario
-        slices = self.observation_layout
-        position = state.position_m / self._position_scale
-        energy = state.uav_energy_left_j / s.uav_energy_budget_j
-        observation = np.empty(slices.size, dtype=np.float32)
-        observation[slices.position] = position[list(POSITION_EXPANSION)]
-        observation[slices.energy] = energy
-        observation[slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
-        observation[slices.remaining] = state.remaining_bits / s.task_bits
-        return np.clip(observation, 0.0, 1.0, out=observation)
+        return self.observe(state, secrecy_rate_bps, self._layout.users_xy_m, self._slot)
 
-    def _general_observation(self, state: SlotState, secrecy_rate_bps) -> np.ndarray:
-        s = self.episode_scenario
+    def observe(self, state: SlotState, secrecy_rate_bps, users_xy_m, slot) -> np.ndarray:
+        """The observation of `state` after a slot with these secrecy rates, the users at
+        `users_xy_m` (K, 2) and `slot` slots played: the tables above. Broadcasts over leading
+        batch axes of every argument (a vectorised environment's observations), row for row as
+        one environment's."""
+        s = self.scenario  # an episode's scenario differs from it in the users only
+        position = state.position_m
+        batch = position.shape[:-1]
         slices = self.observation_layout
-        xy = state.position_m[:2]
-        area = self._position_scale[:2]
-        observation = np.empty(slices.size, dtype=np.float32)
-        observation[slices.users] = ((self._layout.users_xy_m - xy) / area).ravel()
-        observation[slices.uav] = (state.position_m - self._box_low) / self._box_span
-        observation[slices.eavesdropper] = [*((s.eve_centre - xy) / area), s.eve_radius_m / area[0]]
-        observation[slices.jammer] = (s.jammer_xy - xy) / area
-        observation[slices.time_left] = (self.max_slots - self._slot) / self.max_slots
-        observation[slices.energy] = state.uav_energy_left_j / s.uav_energy_budget_j
-        observation[slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
-        observation[slices.remaining] = state.remaining_bits / s.task_bits
-        return np.clip(observation, -1.0, 1.0, out=observation)
+        observation = np.empty((*batch, slices.size), dtype=np.float32)
+        observation[..., slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
+        observation[..., slices.remaining] = state.remaining_bits / s.task_bits
+        energy = np.asarray(state.uav_energy_left_j)[..., None] / s.uav_energy_budget_j
+        if self.observation == "general":
+            xy = position[..., :2]
+            area = self._position_scale[:2]
+            users = (users_xy_m - xy[..., None, :]) / area
+            observation[..., slices.users] = users.reshape(*batch, 2 * s.num_users)
+            observation[..., slices.uav] = (position - self._box_low) / self._box_span
+            observation[..., slices.eavesdropper][..., :2] = (s.eve_centre - xy) / area
+            observation[..., slices.eavesdropper][..., 2] = s.eve_radius_m / area[0]
+            observation[..., slices.jammer] = (s.jammer_xy - xy) / area
+            left = (self.max_slots - np.asarray(slot)) / self.max_slots
+            observation[..., slices.time_left] = left[..., None]
+            observation[..., slices.energy] = energy
+            return np.clip(observation, -1.0, 1.0, out=observation)
+        observation[..., slices.position] = (position / self._position_scale)[
+            ..., list(POSITION_EXPANSION)
+        ]
+        observation[..., slices.energy] = energy
+        return np.clip(observation, 0.0, 1.0, out=observation)
 
     def _require_episode(self) -> _EpisodeRecord:
         if self._episode is None or not self._episode.flows:
