@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 __all__ = ["ReplayBatch", "ReplayBuffer"]
@@ -63,6 +64,23 @@ class ReplayBuffer:
         self.terminated[i] = float(terminated)
         self.position = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+
+    def add_batch(self, observations, actions, rewards, next_observations, terminated) -> None:
+        """Store N transitions at once (a vectorised environment's step), as N `add` calls in
+        row order would."""
+        n = len(rewards)
+        rows = torch.from_numpy((self.position + np.arange(n)) % self.capacity).to(self.device)
+        self.observations[rows] = torch.as_tensor(observations, device=self.device)
+        self.actions[rows] = torch.as_tensor(actions, device=self.device)
+        self.rewards[rows] = torch.as_tensor(
+            np.asarray(rewards, dtype=np.float32), device=self.device
+        ).unsqueeze(1)
+        self.next_observations[rows] = torch.as_tensor(next_observations, device=self.device)
+        self.terminated[rows] = torch.as_tensor(
+            np.asarray(terminated, dtype=np.float32), device=self.device
+        ).unsqueeze(1)
+        self.position = (self.position + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size: int) -> ReplayBatch:
         """A mini-batch drawn uniformly, with replacement, from the stored transitions."""

@@ -120,6 +120,12 @@ class DDPGConfig:
     """With `random_layout` and the general observation: judge each checkpoint's greedy policy
     by its mean cost over this many fixed validation layouts (`drl.general.
     VALIDATION_LAYOUT_SEEDS`) instead of the scenario's own layout; 0 keeps the scenario's."""
+    num_envs: int = 1
+    """Environments stepped side by side (`drl.vector_env.UavMecVectorEnv`, chosen, not the
+    paper's): each step collects one transition from each and makes one update, as
+    stable-baselines3 and CleanRL do with vectorised environments. 1 is the paper's loop, step
+    for step; more needs ``shield = "safe"``. The episodes are counted as they end, in any
+    environment, and the noise of a step is that of the episodes ended before it."""
     backward: str = "manual"
     """Who forms the networks' gradients: "manual", their hand-written backward pass (faster),
     or "autograd", the reference (see `drl.networks`); the same to float rounding."""
@@ -139,7 +145,9 @@ class DDPGConfig:
             raise ValueError(
                 "DDPGConfig.validation_layouts needs random_layout and the 'general' observation"
             )
-        positive = ("episodes", "buffer_size", "batch_size", "checkpoint_every", "max_slots")
+        positive = (
+            "episodes", "buffer_size", "batch_size", "checkpoint_every", "max_slots", "num_envs"
+        )  # fmt: skip
         for name in positive:
             if getattr(self, name) < 1:
                 raise ValueError(f"DDPGConfig.{name} = {getattr(self, name)!r}; allowed: >= 1")
@@ -156,6 +164,11 @@ class DDPGConfig:
         if not self.intervention_penalty >= 0.0:
             raise ValueError(
                 f"DDPGConfig.intervention_penalty = {self.intervention_penalty!r}; allowed: >= 0"
+            )
+        if self.num_envs > 1 and self.shield != "safe":
+            raise ValueError(
+                f"DDPGConfig.num_envs = {self.num_envs!r} needs shield = 'safe' (the vectorised "
+                f"environment is the safety layer's batch); shield = {self.shield!r}"
             )
         if self.reward_shaping is None:
             object.__setattr__(self, "reward_shaping", self.shield == "safe")
@@ -264,6 +277,14 @@ class DDPGAgent:
         """
         noise = rng.normal(0.0, noise_std, self.actor.output_size)
         return np.clip(self.greedy_action(observation) + noise, 0.0, 1.0).astype(np.float32)
+
+    def explore_batch(self, observations: np.ndarray, noise_std: float, rng) -> np.ndarray:
+        """`explore` for a batch of observations (N, ...) at once: (N, 3 + 2K) float32."""
+        state = torch.as_tensor(observations, dtype=torch.float32, device=self.device)
+        with torch.no_grad():
+            greedy = self.actor(state).cpu().numpy()
+        noise = rng.normal(0.0, noise_std, greedy.shape)
+        return np.clip(greedy + noise, 0.0, 1.0).astype(np.float32)
 
     def update(
         self, batch: ReplayBatch, *, update_actor: bool = True

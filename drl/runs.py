@@ -38,6 +38,7 @@ from drl.buffer import ReplayBuffer
 from drl.ddpg import DDPGAgent, DDPGConfig, noise_scale
 from drl.env import OBSERVATIONS, UavMecEnv, action_size, observation_size
 from drl.networks import MLP, actor_action, make_actor
+from drl.vector_env import UavMecVectorEnv
 from model.atomic import atomic_path, atomic_write_text
 from model.evaluate import VIOLATION_KINDS, Evaluation
 from model.plan import Plan
@@ -306,13 +307,19 @@ def train(
     log = CsvLog(out / LOG_FILE, LOG_COLUMNS)
     greedy_log = CsvLog(out / GREEDY_LOG_FILE, GREEDY_LOG_COLUMNS)
     k = scenario.num_users
-    env = environment_of(config, scenario, scheme, random_layout=config.random_layout)
+    vectorised = config.num_envs > 1
+    env = None if vectorised else environment_of(config, scenario, scheme,
+                                                  random_layout=config.random_layout)  # fmt: skip
     # Every random stream comes from the seed: torch's for the networks' initialisation, and
     # one numpy generator each for the noise, the replay sampling and the environment.
     torch.manual_seed(config.seed)
     noise_seed, replay_seed, env_seed = np.random.SeedSequence(config.seed).spawn(3)
     noise_rng = np.random.default_rng(noise_seed)
-    env.np_random = np.random.default_rng(env_seed)
+    if vectorised:
+        envs = vector_environment_of(config, scenario, scheme)
+        vector_loop = _VectorLoop(envs, env_seed, torch.device(config.device))
+    else:
+        env.np_random = np.random.default_rng(env_seed)
     inputs = observation_size(k, config.observation)
     agent = DDPGAgent(inputs, action_size(k), config)
     if config.initial_policy is not None:
@@ -334,7 +341,10 @@ def train(
         buffer.load_state_dict(saved["replay_buffer"])
         noise_rng.bit_generator.state = saved["rng"]["noise"]
         buffer.rng.bit_generator.state = saved["rng"]["replay"]
-        env.np_random.bit_generator.state = saved["rng"]["env"]
+        if vectorised:
+            vector_loop.load_state_dict(saved["vector_loop"])
+        else:
+            env.np_random.bit_generator.state = saved["rng"]["env"]
         torch.set_rng_state(saved["rng"]["torch"])
         episodes_done, steps = int(saved["episodes"]), int(saved["steps"])
         wall_time_s = float(saved["wall_time_s"])
@@ -364,13 +374,14 @@ def train(
             rng={
                 "noise": noise_rng.bit_generator.state,
                 "replay": buffer.rng.bit_generator.state,
-                "env": env.np_random.bit_generator.state,
+                "env": None if vectorised else env.np_random.bit_generator.state,
                 "torch": torch.get_rng_state(),
             },
             counters={"episodes": episodes_done, "steps": steps, "wall_time_s": wall_time_s},
             scenario=scenario,
             scheme=scheme,
             config=config,
+            extra={"vector_loop": vector_loop.state_dict()} if vectorised else {},
         )
         # On its own environment and the scenario's layout (or the validation layouts): no
         # random stream is touched.
@@ -392,7 +403,8 @@ def train(
     started = time.perf_counter() - wall_time_s
     zero = torch.zeros((), device=agent.device)
     replay_executed = config.shield == "safe" and config.replay_action == "executed"
-    for episode in range(episodes_done, config.episodes):
+    # The paper's loop, one environment; with `num_envs` > 1 the vectorised loop further down.
+    for episode in range(episodes_done, config.episodes if not vectorised else 0):
         noise_std = noise_scale(config, episode)
         observation, _ = env.reset()
         episode_return = 0.0
@@ -437,11 +449,7 @@ def train(
         ).tolist()
         finite = (critic_loss_mean, actor_loss_mean, episode_return)
         if diverged or not all(map(math.isfinite, finite)):
-            kept = (
-                f"{checkpoint_path} keeps episode {episodes_done}"
-                if checkpoint_path.exists()
-                else "no checkpoint was written yet (a new run in the directory starts over)"
-            )
+            kept = _kept(checkpoint_path, episodes_done)
             raise TrainingDivergedError(
                 f"training diverged in episode {episode + 1}: critic loss {critic_loss_mean}, "
                 f"actor loss {actor_loss_mean}, return {episode_return}; the run stopped and "
@@ -481,8 +489,176 @@ def train(
             if not due:
                 checkpoint()
             break
+
+    # The vectorised loop: each step plays a slot in every environment, stores the N
+    # transitions and makes one update; an episode is logged when it ends, in any environment.
+    stopped = not vectorised
+    while not stopped and episodes_done < config.episodes:
+        noise_std = noise_scale(config, episodes_done)
+        observation = vector_loop.observation
+        action = agent.explore_batch(observation, noise_std, noise_rng)
+        if not np.isfinite(action).all():
+            raise TrainingDivergedError(
+                f"training diverged after episode {episodes_done}: the actor's actions are not "
+                f"finite; the run stopped and {_kept(checkpoint_path, episodes_done)}. Lower "
+                "the learning rates or check the rewards."
+            )
+        next_observation, reward, terminated, truncated, info = envs.step(action)
+        ended = terminated | truncated
+        # Bootstrap from the episode's last observation, not the next episode's first.
+        final = (
+            np.where(ended[:, None], info["final_obs"], next_observation)
+            if ended.any()
+            else next_observation
+        )
+        stored = info["executed_action"] if replay_executed else action
+        buffer.add_batch(observation, stored, reward, final, terminated)
+        losses = None
+        if len(buffer) >= config.learning_starts:
+            losses = torch.stack(
+                agent.update(
+                    buffer.sample(config.batch_size),
+                    update_actor=episodes_done >= config.critic_warmup_episodes,
+                )
+            )
+        vector_loop.tally(next_observation, reward, info, losses)
+        due = False
+        for i in np.flatnonzero(ended):
+            episode_return, episode_steps, counts, loss_means = vector_loop.finish(i)
+            if episodes_done == config.episodes or stopped:
+                continue  # ended beside the run's last episode: not part of the run
+            if not all(map(math.isfinite, (*(loss_means or ()), episode_return))):
+                raise TrainingDivergedError(
+                    f"training diverged in episode {episodes_done + 1}: losses (critic, actor) "
+                    f"{loss_means}, return {episode_return}; the run stopped and "
+                    f"{_kept(checkpoint_path, episodes_done)}. Lower the learning rates or "
+                    "check the rewards."
+                )
+            evaluation = info["final_evaluation"][i]
+            episodes_done += 1
+            steps += episode_steps
+            wall_time_s = time.perf_counter() - started
+            row = {
+                "episode": episodes_done,
+                "return": repr(episode_return),
+                **_figures(evaluation, bool(terminated[i]), episode_steps),
+                **counts,
+                "noise_scale": repr(noise_std),
+                "critic_loss": "" if loss_means is None else repr(loss_means[0]),
+                "actor_loss": "" if loss_means is None else repr(loss_means[1]),
+                "wall_time_s": f"{wall_time_s:.3f}",
+            }
+            log.append(row)
+            recent_returns.append(episode_return)
+            recent_costs.append(evaluation.cost)
+            bar.update()
+            due |= episodes_done % config.checkpoint_every == 0
+            if callback is not None and callback(row) is False:
+                stopped = True
+        if ended.any():
+            bar.set_postfix(
+                {"return": f"{np.mean(recent_returns):.4g}", "cost": f"{np.mean(recent_costs):.4g}"}
+            )
+        if due or stopped or episodes_done == config.episodes:
+            checkpoint()
     bar.close()
     return TrainingRun(out, episodes_done, steps, load_agent(out / POLICY_FILE, config.device))
+
+
+def _kept(checkpoint_path: Path, episodes_done: int) -> str:
+    """What a diverged run keeps, for its message."""
+    if checkpoint_path.exists():
+        return f"{checkpoint_path} keeps episode {episodes_done}"
+    return "no checkpoint was written yet (a new run in the directory starts over)"
+
+
+def vector_environment_of(config, scenario: Scenario, scheme: str) -> UavMecVectorEnv:
+    """The `config.num_envs` environments a vectorised run trains in: `environment_of`'s, with
+    random layouts where the run draws them, stepped as one batch."""
+    from drl.general import FINE_TUNING_LAYOUT_SEEDS
+
+    general = config.random_layout and config.observation == "general"
+    return UavMecVectorEnv(
+        config.num_envs,
+        scenario,
+        scheme,
+        executed_action=config.replay_action == "executed",
+        random_layout=config.random_layout,
+        layout_seeds=FINE_TUNING_LAYOUT_SEEDS if general else None,
+        max_slots=config.max_slots,
+        silence_threshold=config.silence_threshold,
+        power_action=config.power_action,
+        intervention_penalty=config.intervention_penalty,
+        shaping_discount=config.gamma if config.reward_shaping else None,
+        observation=config.observation,
+    )
+
+
+class _VectorLoop:
+    """What the vectorised training loop carries between steps: the environments' current
+    observations and each environment's running episode figures, all of it in checkpoints."""
+
+    def __init__(self, envs: UavMecVectorEnv, env_seed: np.random.SeedSequence, device) -> None:
+        self.envs = envs
+        n = envs.num_envs
+        seeds = [int(seed) for seed in env_seed.generate_state(n)]
+        self.observation, _ = envs.reset(seed=seeds)
+        self.returns = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.counts = {key: np.zeros(n, dtype=np.int64) for key in _VECTOR_COUNTS}
+        # On the networks' device, summed without a host sync (as the paper's loop sums them).
+        self.loss_sums = torch.zeros((n, 2), device=device)
+        self.updates = np.zeros(n, dtype=np.int64)
+
+    def tally(self, next_observation, reward, info, losses) -> None:
+        """Add a step's rewards, counts and losses (a (2,) tensor, or None before updates)."""
+        self.observation = next_observation
+        self.returns += reward
+        self.steps += 1
+        for key in _VECTOR_COUNTS:
+            self.counts[key] += info[key]
+        if losses is not None:
+            self.loss_sums += losses
+            self.updates += 1
+
+    def finish(self, i: int):
+        """Environment i's ended episode: its return, steps, counts and mean losses (None
+        without updates), its tallies then cleared for the next."""
+        figures = (
+            float(self.returns[i]),
+            int(self.steps[i]),
+            {key: int(value[i]) for key, value in self.counts.items()},
+            None if not self.updates[i] else tuple((self.loss_sums[i] / self.updates[i]).tolist()),
+        )  # fmt: skip
+        self.returns[i] = 0.0
+        self.steps[i] = self.updates[i] = 0
+        self.loss_sums[i] = 0.0
+        for value in self.counts.values():
+            value[i] = 0
+        return figures
+
+    def state_dict(self) -> dict:
+        return {
+            "envs": self.envs.state_dict(),
+            "observation": torch.from_numpy(self.observation.copy()),
+            "returns": torch.from_numpy(self.returns.copy()),
+            "steps": torch.from_numpy(self.steps.copy()),
+            "counts": {key: torch.from_numpy(value.copy()) for key, value in self.counts.items()},
+            "loss_sums": self.loss_sums.cpu(),
+            "updates": torch.from_numpy(self.updates.copy()),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.envs.load_state_dict(state["envs"])
+        self.observation = state["observation"].numpy().copy()
+        self.returns = state["returns"].numpy().copy()
+        self.steps = state["steps"].numpy().copy()
+        self.counts = {key: value.numpy().copy() for key, value in state["counts"].items()}
+        self.loss_sums = state["loss_sums"].to(self.loss_sums.device)
+        self.updates = state["updates"].numpy().copy()
+
+
+_VECTOR_COUNTS = ("clipped_altitude", "clipped_area", *SHIELD_COUNTS)
 
 
 def _start_from_policy(agent, path: Path, scenario: Scenario, config: DDPGConfig, *,
@@ -536,7 +712,8 @@ def _greedy_figures(agent, scenario: Scenario, scheme: str, config: DDPGConfig) 
     return figures
 
 
-def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config) -> None:
+def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config,
+          extra=None) -> None:  # fmt: skip
     """Write checkpoint.pt (to resume) and policy.pt (to roll out), each atomically."""
     common = {
         "format": CHECKPOINT_FORMAT,
@@ -550,6 +727,7 @@ def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config) 
         "agent": agent.state_dict(),
         "replay_buffer": buffer.state_dict(),
         "rng": rng,
+        **(extra or {}),
     }
     with atomic_path(out / CHECKPOINT_FILE) as temporary:
         torch.save(checkpoint, temporary)

@@ -742,10 +742,19 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
               help="DDPG episodes on fresh random layouts (default: FINE_TUNING's).")  # fmt: skip
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@click.option(
+    "--num-envs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Environments stepped side by side, one update per step of all (needs the safety "
+    "layer; 1 is the paper's loop).",
+)
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
               help="Torch CPU threads (the log is reproducible per thread count).")  # fmt: skip
-def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, device, threads):
+def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, num_envs, device,
+                     threads):  # fmt: skip
     """Fine-tune a general policy (or learn one from scratch) by DDPG under the safety layer on
     fresh random layouts, keeping the checkpoint cheapest on the validation layouts."""
     import torch
@@ -757,7 +766,7 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, devic
         raise click.ClickException("--device cuda: no CUDA device is available here")
     torch.set_num_threads(threads)
     check_paths(directories=[("--out", out_dir)])
-    changes = {"seed": seed, "device": device}
+    changes = {"seed": seed, "device": device, "num_envs": num_envs}
     if episodes is not None:
         changes["episodes"] = episodes
     try:
@@ -813,6 +822,14 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, devic
     help="Under the layer, credit each slot with the local cost it saves (potential-based "
     "reward shaping; default: DDPGConfig's).",
 )
+@click.option(
+    "--num-envs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Environments stepped side by side, one update per step of all (needs the safety "
+    "layer; 1 is the paper's loop).",
+)
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option(
     "--threads",
@@ -831,6 +848,7 @@ def train_command(
     resume: bool,
     shield: str,
     shaping: bool | None,
+    num_envs: int,
     device: str,
     threads: int | None,
 ) -> None:
@@ -859,7 +877,7 @@ def train_command(
     check_paths(directories=[("--out", out)])
     given = {
         name: context.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
-        for name in ("scheme", "seed", "shield")
+        for name in ("scheme", "seed", "shield", "num_envs")
     }
     try:
         if resume:
@@ -872,6 +890,7 @@ def train_command(
                 seed=seed if given["seed"] else config.seed,
                 shield=shield if given["shield"] else config.shield,
                 reward_shaping=config.reward_shaping if shaping is None else shaping,
+                num_envs=num_envs if given["num_envs"] else config.num_envs,
                 device=device,
             )
         else:
@@ -885,6 +904,7 @@ def train_command(
                     if shaping is None
                     else shaping
                 ),
+                num_envs=num_envs,
                 device=device,
             )
         run = train(resolved, scheme, config, out, resume=resume)
