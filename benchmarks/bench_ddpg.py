@@ -1,6 +1,6 @@
 """Training throughput of uavmec's DDPG against stable-baselines3's, and the floor under it.
 
-    python benchmarks/bench_ddpg.py [--steps 1500] [--threads 1 2]
+    python benchmarks/bench_ddpg.py [--steps 1500] [--threads 1 2] [--num-envs 16] [--only-envs]
 
 Side by side in one run, on the same environment (the paper's scenario, NOMA) with the same
 networks (64-128-256-256-128-64, ReLU), buffer (10 000), batch (128), learning start (128) and
@@ -17,12 +17,19 @@ one gradient step per environment step, for each torch thread count:
 - the breakdown of uavmec's step into its update (with either backward) and its
   collect-and-store part;
 - the greedy policy's decision latency per slot (target <= 200 us);
-- the paper's budget (1000 episodes) extrapolated from the measured rate and episode length.
+- the paper's budget (1000 episodes) extrapolated from the measured rate and episode length;
+- with many environments (`--num-envs`, 16 by default; the general policy's setting: random
+  layouts, the general observation), `drl.train` with ``DDPGConfig(num_envs=N)`` against
+  stable-baselines3's DDPG on a `DummyVecEnv` of N of the same environments, one gradient step
+  per step of all (target >= 2x, denormals flushed), the share of a training step spent
+  collecting and storing (target <= 10%), and the safety layer per environment-slot batched
+  over N and over 64 (target <= 100 us).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import multiprocessing
 import statistics
@@ -166,6 +173,133 @@ def stable_baselines3_rate(steps: int, *, flush_denormal: bool, seed: int = 0) -
     return rate
 
 
+# --- many environments ------------------------------------------------------------------------
+def vector_config(num_envs: int, **changes) -> DDPGConfig:
+    """The general policy's training setting with `num_envs` environments: random layouts, the
+    general observation, the shifted power action, the layer and its shaping."""
+    return DDPGConfig(
+        episodes=10**6, num_envs=num_envs, random_layout=True, observation="general",
+        power_action="shifted", **changes,
+    )  # fmt: skip
+
+
+class _Enough(Exception):
+    """Raised from inside the training loop once the timed steps are done."""
+
+
+def uavmec_vector_rate(steps: int, num_envs: int, warm_up: int = 40) -> float:
+    """Environment steps per second of `drl.train` with `num_envs` environments: the clock runs
+    over `steps` environment steps (steps / num_envs steps of the batch) after `warm_up` steps of
+    the batch, once learning runs; episode ends, logs and checkpoints included."""
+    from drl import vector_env
+
+    calls: list[float] = []
+    vector_steps = warm_up + -(-steps // num_envs)
+    step = vector_env.UavMecVectorEnv.step
+
+    def counted(self, actions):
+        calls.append(time.perf_counter())
+        if len(calls) > vector_steps:
+            raise _Enough
+        return step(self, actions)
+
+    vector_env.UavMecVectorEnv.step = counted  # a fresh process per measurement: no undo needed
+    with tempfile.TemporaryDirectory() as directory, contextlib.suppress(_Enough):
+        train(Scenario(), "noma", vector_config(num_envs), Path(directory) / "run",
+              progress=False)  # fmt: skip
+    return (vector_steps - warm_up) * num_envs / (calls[-1] - calls[warm_up])
+
+
+def stable_baselines3_vector_rate(steps: int, num_envs: int, *, flush_denormal: bool) -> float:
+    """Steps per second of stable-baselines3's DDPG on a `DummyVecEnv` of `num_envs` of the same
+    environments (`drl.runs.environment_of` of the same configuration), one gradient step per
+    step of all, after a warm-up."""
+    from stable_baselines3 import DDPG
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from drl.runs import environment_of
+
+    if flush_denormal:
+        torch.set_flush_denormal(True)
+    config = vector_config(num_envs)
+    envs = DummyVecEnv(
+        [lambda: environment_of(config, Scenario(), "noma", random_layout=True)] * num_envs
+    )
+    k = action_size(Scenario().num_users)
+    model = DDPG(
+        "MlpPolicy", envs, learning_rate=1e-4, buffer_size=10_000, learning_starts=BATCH,
+        batch_size=BATCH, tau=0.001, gamma=0.99, train_freq=1, gradient_steps=1,
+        action_noise=NormalActionNoise(np.zeros(k), np.full(k, 0.3)),
+        policy_kwargs={"net_arch": list(HIDDEN), "activation_fn": torch.nn.ReLU}, seed=0,
+        device="cpu",
+    )  # fmt: skip
+    model.learn(total_timesteps=40 * num_envs)
+    start = time.perf_counter()
+    model.learn(total_timesteps=steps, reset_num_timesteps=False)
+    rate = steps / (time.perf_counter() - start)
+    torch.set_flush_denormal(False)
+    return rate
+
+
+def vector_breakdown(num_envs: int, repeat: int = 200) -> tuple[float, float, float]:
+    """Median milliseconds of one update and of one collect-and-store step of `num_envs`
+    environments (the actor's batch, the batched step, the buffer's batch), and the safety
+    layer's microseconds per environment-slot inside that step."""
+    from drl import vector_env
+    from drl.runs import vector_environment_of
+
+    config = vector_config(num_envs)
+    k = Scenario().num_users
+    torch.manual_seed(0)
+    inputs = observation_size(k, "general")
+    agent = DDPGAgent(inputs, action_size(k), config)
+    buffer = ReplayBuffer(10_000, inputs, action_size(k), np.random.default_rng(0))
+    envs = vector_environment_of(config, Scenario(), "noma")
+    layer_s: list[float] = []
+    decide = vector_env.shield_decision
+
+    def timed_decision(*args, **kwargs):
+        start = time.perf_counter()
+        decision = decide(*args, **kwargs)
+        layer_s.append(time.perf_counter() - start)
+        return decision
+
+    vector_env.shield_decision = timed_decision
+    rng = np.random.default_rng(1)
+    observation, _ = envs.reset(seed=0)
+
+    def collect():
+        nonlocal observation
+        action = agent.explore_batch(observation, 0.3, rng)
+        next_observation, reward, terminated, truncated, info = envs.step(action)
+        ended = terminated | truncated
+        final = (
+            np.where(ended[:, None], info["final_obs"], next_observation)
+            if ended.any()
+            else next_observation
+        )
+        buffer.add_batch(observation, action, reward, final, terminated)
+        observation = next_observation
+
+    for _ in range(max(1, 2 * BATCH // num_envs)):
+        collect()
+    for _ in range(100):
+        collect()
+        agent.update(buffer.sample(BATCH))
+    layer_s.clear()
+    update, collecting = [], []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        agent.update(buffer.sample(BATCH))
+        middle = time.perf_counter()
+        collect()
+        update.append(middle - start)
+        collecting.append(time.perf_counter() - middle)
+    layer_us = 1e6 * statistics.median(layer_s) / num_envs
+    return 1e3 * statistics.median(update), 1e3 * statistics.median(collecting), layer_us
+
+
 def update_and_collect_ms(repeat: int = 300, backward: str = "manual") -> tuple[float, float]:
     """Median time of one update and of one collect-and-store step, in milliseconds."""
     scenario = Scenario()
@@ -271,6 +405,14 @@ def measure(what: str, threads: int, steps: int):
         return greedy_latency_us()
     if what == "environment":
         return environment_step_us()
+    if what.startswith(("uavmec-envs-", "sb3-envs-", "sb3-flushed-envs-", "breakdown-envs-")):
+        kind, num_envs = what.rsplit("-envs-", 1)
+        num_envs = int(num_envs)
+        if kind == "uavmec":
+            return uavmec_vector_rate(steps, num_envs)
+        if kind == "breakdown":
+            return vector_breakdown(num_envs)
+        return stable_baselines3_vector_rate(steps, num_envs, flush_denormal=kind == "sb3-flushed")
     if what == "gemm":
         return measured_gemm_seconds(
             step_gemms(Scenario().num_users, critic_weight_grads_in_actor_step=True)
@@ -295,7 +437,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500, help="training steps per measurement")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--repeat", type=int, default=3, help="measurements per figure (median)")
+    parser.add_argument(
+        "--num-envs", type=int, nargs="*", default=[16],
+        help="environments of the vectorised comparison (none: skip it)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--only-envs", action="store_true", help="only the vectorised comparison"
+    )  # fmt: skip
     args = parser.parse_args()
+    if args.only_envs:
+        vector_comparison(args)
+        return
     k = Scenario().num_users
     ours_gemms = step_gemms(k, critic_weight_grads_in_actor_step=False)
     full_gemms = step_gemms(k, critic_weight_grads_in_actor_step=True)
@@ -366,6 +518,45 @@ def main() -> None:
             f"paper budget, {PAPER_EPISODES} episodes x {episode_steps:.0f} slots  "
             f"{budget_h:7.2f} h at this rate"
         )
+    vector_comparison(args)
+
+
+def vector_comparison(args) -> None:
+    """uavmec's vectorised training against stable-baselines3's DDPG on a `DummyVecEnv` of as
+    many of the same environments (the general policy's setting), side by side."""
+    context = multiprocessing.get_context("spawn")
+    for threads in args.threads:
+        for num_envs in args.num_envs:
+            steps = args.steps * 4  # environment steps: a few hundred steps of the batch
+            with context.Pool(1, maxtasksperchild=1) as pool:
+                measured = {
+                    what: in_fresh_process(
+                        pool, f"{what}-envs-{num_envs}", threads, steps, args.repeat
+                    )
+                    for what in ("uavmec", "sb3", "sb3-flushed", "breakdown")
+                }
+                layer_64 = in_fresh_process(pool, "breakdown-envs-64", threads, steps, 1)[2]
+            ours, theirs, flushed = measured["uavmec"], measured["sb3"], measured["sb3-flushed"]
+            update_ms, collect_ms, layer_us = measured["breakdown"]
+            print(
+                f"\n--- {num_envs} environments (general policy's setting), {threads} torch "
+                f"thread(s), medians of {args.repeat} fresh processes ---"
+            )
+            print(f"uavmec DDPG, UavMecVectorEnv           {ours:8.1f} steps/s")
+            print(f"stable-baselines3 DDPG, DummyVecEnv    {theirs:8.1f} steps/s")
+            print(f"  with denormals flushed               {flushed:8.1f} steps/s")
+            print(
+                f"speed-up over stable-baselines3        {ours / flushed:8.2f}x flushed, "
+                f"{ours / theirs:.2f}x unflushed (target >= 2x)"
+            )
+            print(
+                f"one step of all: update {update_ms:.2f} ms, collect and store {collect_ms:.2f} "
+                f"ms = {collect_ms / (update_ms + collect_ms):.1%} of the step (target <= 10%)"
+            )
+            print(
+                f"safety layer per environment-slot      {layer_us:8.1f} us batched over "
+                f"{num_envs}, {layer_64:.1f} us over 64 (target <= 100 us)"
+            )
 
 
 if __name__ == "__main__":
