@@ -1,7 +1,9 @@
-"""Simple plan generators: the all-local baseline and two feasible heuristics.
+"""Simple plan generators: the all-local baseline and three feasible heuristics.
 
 `fly_and_serve_plan` visits the users one by one; `shared_hover_plan` hovers where the users left
-finish soonest together, which suits TDMA (every user transmits in its own share of each slot).
+finish soonest together, which suits TDMA (every user transmits in its own share of each slot);
+`serial_plan` serves one user at a time in a given completion order (the lower bound's, say),
+nobody interfering with it, which suits NOMA as a start for SCA/BCD.
 All return a `model.plan.Plan` and compute nothing of the physics themselves: whatever they need
 to know about a slot they ask the model (`slot_flows`, `slot_transition`).
 
@@ -38,7 +40,7 @@ from model.transition import (
     slot_transition,
     time_share,
 )
-from solvers.safety import safe_powers
+from solvers.safety import safe_powers, shield_decision
 
 __all__ = [
     "InfeasiblePlanError",
@@ -46,6 +48,7 @@ __all__ = [
     "fly_and_serve_plan",
     "local_plan",
     "loiter_offset_m",
+    "serial_plan",
     "shared_hover_plan",
     "what_breaks",
 ]
@@ -403,6 +406,107 @@ def shared_hover_plan(
         cpus.append(cpu)
     plan = Plan(np.array(positions), np.array(powers), np.array(cpus))
     return _judged(s, plan, scheme, "shared-hover" + (", loitering" if loiter else ""))
+
+
+# How many slots of its last offloading rate before the user served finishes the UAV already
+# heads for the next one (`serial_plan`); each is tried and the cheapest feasible plan kept.
+SERIAL_LEAD_SLOTS = (0, 2, 4, 6, 8)
+
+
+def serial_plan(scenario, order, scheme: str = "noma", lead_slots: int | None = None) -> Plan:
+    """One user at a time in the completion `order` (users from 1): the UAV flies at full speed
+    to above the user served at Z_min, or on to the next once the user served has less left
+    than `lead_slots` slots of its last offloaded bits; with NOMA the user served sends at P_max
+    and the others are silent, with TDMA every user with data sends at P_max in its own share
+    (nobody interferes there); every user with data computes at F_max. Each slot goes through the
+    safety layer (`solvers.safety.shield_decision`: d_min along the flight, the box, a power
+    raised or silenced to be secure), so only the UAV's energy can break.
+
+    Nobody interferes with the user served, which is how the lower bound's completion order
+    (`solvers.bound.Bound.ranked_orders`) is met fastest; from this start SCA/BCD finds cheaper
+    NOMA plans than from the other heuristics on most layouts measured (README, "The SCA/BCD
+    optimiser").
+
+    Parameters
+    ----------
+    scenario : Scenario
+    order : sequence of int
+        Every user once, from 1 (the bound's numbering).
+    scheme : {"noma", "tdma"}
+    lead_slots : int, optional
+        As above; by default each of `SERIAL_LEAD_SLOTS` is tried and the cheapest feasible plan
+        returned.
+
+    Raises
+    ------
+    ValueError
+        If `order` is not a permutation of the users 1 .. K.
+    InfeasiblePlanError
+        If no plan so built is feasible (the UAV's energy runs out); the message names what
+        breaks in the last one tried.
+    """
+    s = scenario
+    check_scheme(scheme)
+    users = [int(user) - 1 for user in order]
+    if sorted(users) != list(range(s.num_users)):
+        raise ValueError(
+            f"order = {tuple(order)!r}; allowed: each of the users 1 .. {s.num_users} once"
+        )
+    if lead_slots is not None:
+        return _judged(s, _serial_slots(s, users, scheme, lead_slots), scheme, "serial")
+    best, last_error = None, None
+    for lead in SERIAL_LEAD_SLOTS:
+        try:
+            plan = serial_plan(s, order, scheme, lead)
+        except InfeasiblePlanError as error:
+            last_error = error
+            continue
+        cost = evaluate(s, plan, scheme).cost
+        if best is None or cost < best[0]:
+            best = (cost, plan)
+    if best is None:
+        raise last_error
+    return best[1]
+
+
+def _serial_slots(scenario, users: list[int], scheme: str, lead_slots: int) -> Plan:
+    """The slots of `serial_plan` for one lead, until every task is done or the budget's
+    slots at the cheapest speed are flown."""
+    s = scenario
+    layout_ = layout(s)
+    state = initial_state(s)
+    positions, powers, cpus = [state.position_m], [], []
+    step_m = s.max_speed_mps * s.slot_s
+    last_bits = np.zeros(s.num_users)
+    cpu = np.full(s.num_users, s.max_user_cpu_hz)
+    max_slots = _slots_of_budget(s, cheapest_propulsion_power_w(s))
+    while (state.remaining_bits > 0.0).any() and len(powers) < max_slots:
+        waiting = [user for user in users if state.remaining_bits[user] > 0.0]
+        served = waiting[0]
+        heading = served
+        if len(waiting) > 1 and state.remaining_bits[served] < lead_slots * last_bits[served]:
+            heading = waiting[1]
+        target = np.array([*s.users_xy[heading], s.min_altitude_m])
+        there = _step_towards(state.position_m, target, step_m)
+        if scheme == "tdma":  # own time shares: the others send too, interfering with nobody
+            power = np.where(state.remaining_bits > 0.0, s.max_tx_power_w, 0.0)
+        else:
+            power = np.zeros(s.num_users)
+            power[served] = s.max_tx_power_w
+        decision = shield_decision(
+            s, layout_, state.position_m, state.remaining_bits, there, power, cpu, scheme=scheme
+        )
+        outcome = slot_transition(
+            s, layout_, state, decision.next_position_m, decision.tx_power_w, decision.cpu_hz,
+            scheme=scheme,
+        )  # fmt: skip
+        sent = outcome.flows.offloaded_bits
+        last_bits = np.where(sent > 0.0, sent, last_bits)
+        state = outcome.state
+        positions.append(state.position_m)
+        powers.append(decision.tx_power_w)
+        cpus.append(decision.cpu_hz)
+    return Plan(np.array(positions), np.array(powers), np.array(cpus))
 
 
 def _hover_candidates(scenario) -> np.ndarray:

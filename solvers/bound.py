@@ -175,6 +175,9 @@ class Bound:
     cells: int  # cells of the fine grid
     seconds: float  # wall time of the call [s]
     insecure_users: tuple[int, ...] = ()  # users (from 1) E can sit on: never a secure rate
+    # Completion orders (users from 1) a plan might follow, most promising first: `order`, then
+    # the others by their chain sum (A7); starts for SCA/BCD (`solvers.baselines.serial_plan`).
+    ranked_orders: tuple[tuple[int, ...], ...] = ()
     details: dict = field(default_factory=dict, repr=False)
 
     def to_dict(self) -> dict:
@@ -192,6 +195,7 @@ class Bound:
             "serving_slots_max": self.serving_slots_max,
             "cells": self.cells,
             "insecure_users": list(self.insecure_users),
+            "ranked_orders": [list(order) for order in self.ranked_orders],
             "arguments": {part: list(steps) for part, steps in self.arguments.items()},
             "seconds": self.seconds,
         }
@@ -513,8 +517,28 @@ def lower_bound(
         cells=fine.cells,
         seconds=time.perf_counter() - started,
         insecure_users=tuple(int(user) + 1 for user in np.flatnonzero(insecure)),
+        ranked_orders=_ranked_orders(order, makespans, k, max_orders),
         details={"orders_examined": examined, "cell_m": fine.cell_m},
     )
+
+
+# How many completion orders `Bound.ranked_orders` lists at most.
+RANKED_ORDERS = 5
+
+
+def _ranked_orders(order, makespans, k: int, max_orders: int) -> tuple[tuple[int, ...], ...]:
+    """`order` first, then the other orders by increasing chain sum (those K! orders where
+    there are at most `max_orders`), `RANKED_ORDERS` in all, users from 1."""
+    ranked = [tuple(order)]
+    if math.factorial(k) <= max_orders:
+        orders = list(itertools.permutations(range(k)))
+        sums = [sum(makespans[mask] for mask in np.cumsum([1 << u for u in o])) for o in orders]
+        for index in np.argsort(sums, kind="stable"):
+            if len(ranked) >= RANKED_ORDERS:
+                break
+            if orders[index] != ranked[0]:
+                ranked.append(orders[index])
+    return tuple(tuple(int(user) + 1 for user in one) for one in ranked)
 
 
 @dataclass(frozen=True, eq=False)

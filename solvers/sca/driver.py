@@ -150,8 +150,10 @@ def optimize(
     settings: SCASettings | None = None,
     *,
     start: Plan | None = None,
+    workers: int = 1,
 ) -> SCAResult:
-    """Minimise the model's cost by SCA/BCD from a feasible plan, a heuristic's or the caller's.
+    """Minimise the model's cost by SCA/BCD from a feasible plan, a heuristic's or the caller's,
+    or from several (`SCASettings.starts`), keeping the cheapest result.
 
     Parameters
     ----------
@@ -161,8 +163,11 @@ def optimize(
     settings : SCASettings, optional
     start : Plan, optional
         A feasible plan to polish (a learner's greedy plan, say) instead of the heuristics'
-        start; its mission may end early (a non-serving tail, see the module docstring). The
-        plan returned never costs more than it.
+        start (with several starts: besides them); its mission may end early (a non-serving
+        tail, see the module docstring). The plan returned never costs more than it.
+    workers : int
+        Processes the starts of a multi-start solve run in side by side (the result does not
+        depend on it); 1 runs them in this process, one after the other.
 
     Returns
     -------
@@ -178,9 +183,18 @@ def optimize(
     PlanError
         When `start` does not fit the scenario (its number of users or its q_S(0)).
     """
-    started = time.perf_counter()
     check_scheme(scheme)
     settings = SCASettings() if settings is None else settings
+    if settings.starts > 1:
+        from solvers.sca.multistart import optimize_from_starts
+
+        return optimize_from_starts(scenario, scheme, settings, start=start, workers=workers)
+    return optimize_once(scenario, scheme, settings, start=start)
+
+
+def optimize_once(scenario, scheme: str, settings: SCASettings, *, start: Plan | None = None):
+    """`optimize` from one start: the caller's plan, or the heuristics' best if None."""
+    started = time.perf_counter()
     context = Context.build(scenario, scheme, settings)
     start = starting_plan(context) if start is None else given_start(context, start)
     run = _Run(context, make_iterate(context, start.plan))

@@ -61,6 +61,17 @@ class Timings:
         return self.cvxpy_s / resolve if resolve > 0.0 else 0.0
 
 
+@dataclass(frozen=True)
+class StartOutcome:
+    """One start of a multi-start solve: where it began and where SCA/BCD took it."""
+
+    method: str  # "shared-hover", "serial (1, 3, 2, 5, 4)", "given plan", ...
+    start_cost: float  # the start's true cost
+    cost: float  # the cost SCA/BCD reached from it (NaN: no feasible start of that kind)
+    iterations: int
+    seconds: float  # its solve's wall time [s]
+
+
 @dataclass(frozen=True, eq=False)
 class SCAResult:
     """What `solvers.sca.optimize` returns: the best feasible plan and how it was found."""
@@ -74,6 +85,9 @@ class SCAResult:
     stop_reason: str
     history: list[IterationRecord]
     timings: Timings
+    # With several starts (`SCASettings.starts`): every start's outcome, in the order tried;
+    # `plan` is the cheapest result's (the first of equals) and `history` its run's.
+    starts: tuple[StartOutcome, ...] = ()
 
     @property
     def cost(self) -> float:

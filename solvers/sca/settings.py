@@ -97,6 +97,12 @@ class SCASettings:
         True: each subproblem is built and compiled once per process and re-solved with new
         parameter values. False: rebuilt from scratch for every solve (the benchmark's
         comparison).
+    starts : int
+        Starts SCA/BCD runs from, the cheapest result kept (`solvers.sca.multistart`): the
+        heuristics' start, then serial plans (`solvers.baselines.serial_plan`) of the lower
+        bound's ranked completion orders, `starts` in all (fewer where the orders' plans are
+        infeasible); a caller's start plan is run besides them. 1: the heuristics' start (or the
+        caller's plan) alone.
     """
 
     max_iter: int = 20
@@ -116,8 +122,11 @@ class SCASettings:
     add_transmissions: bool = True
     solver_attempts: tuple[SolverAttempt, ...] = field(default=DEFAULT_SOLVER_ATTEMPTS)
     reuse_problems: bool = True
+    starts: int = 1
 
     def __post_init__(self) -> None:
+        if self.starts < 1:
+            raise ValueError(f"starts = {self.starts} must be >= 1")
         if self.max_iter < 0:
             raise ValueError(f"max_iter = {self.max_iter} must be >= 0")
         if self.patience < 1:

@@ -1,0 +1,107 @@
+"""SCA/BCD from several starts, the cheapest feasible result kept.
+
+SCA/BCD finds a local optimum near its start, and which basin a start lies in matters more than
+anything else it does: on the paper scenario (NOMA) it ends at 15.40 from the heuristics' start
+and about 14.0 from a serial plan of the lower bound's completion order. `optimize_from_starts`
+runs it from the heuristics' start (`solvers.sca.start.starting_plan`), from serial plans
+(`solvers.baselines.serial_plan`) of the orders `solvers.bound.lower_bound` ranks first, and from
+a caller's plan, and returns the cheapest result. Each run is the single-start `optimize_once`
+with the same settings, so the result is the same whether the starts run one after the other or
+side by side in worker processes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from model.plan import Plan
+from solvers.baselines import InfeasiblePlanError, NoFeasiblePlanError, serial_plan
+from solvers.bound import lower_bound
+from solvers.sca.records import SCAResult, StartOutcome
+from solvers.sca.settings import SCASettings
+
+__all__ = ["HEURISTICS", "optimize_from_starts", "start_plans"]
+
+# The name of the heuristics' start before `starting_plan` picks one of them.
+HEURISTICS = "heuristics"
+
+
+def start_plans(scenario, scheme: str, starts: int, given: Plan | None = None):
+    """The starts of a multi-start solve, in the order tried: (name, plan), the heuristics'
+    start as None (`optimize_once` picks it), then serial plans of the bound's ranked orders up
+    to `starts` in all (an order whose serial plan is infeasible is passed over), then the
+    caller's plan."""
+    chosen: list[tuple[str, Plan | None]] = [(HEURISTICS, None)]
+    if starts > 1:
+        for order in lower_bound(scenario, scheme).ranked_orders:
+            if len(chosen) >= starts:
+                break
+            try:
+                plan = serial_plan(scenario, order, scheme)
+            except InfeasiblePlanError:
+                continue
+            chosen.append((f"serial {tuple(order)}", plan))
+    if given is not None:
+        chosen.append(("given plan", given))
+    return chosen
+
+
+def _solve(scenario, scheme: str, settings: SCASettings, name: str, plan):
+    """One start's solve: (its result, seconds, None), or (None, seconds, why) where the
+    heuristics find no feasible start. A given plan that is infeasible raises, as with one
+    start."""
+    from solvers.sca.driver import optimize_once
+
+    single = dataclasses.replace(settings, starts=1)
+    started = time.perf_counter()
+    try:
+        result = optimize_once(scenario, scheme, single, start=plan)
+    except NoFeasiblePlanError as error:
+        if plan is not None:
+            raise
+        return None, time.perf_counter() - started, str(error)
+    return result, time.perf_counter() - started, None
+
+
+def optimize_from_starts(
+    scenario, scheme: str, settings: SCASettings, *, start: Plan | None = None, workers: int = 1
+) -> SCAResult:
+    """SCA/BCD from each of `start_plans`, the cheapest result returned (the first of equals),
+    with every start's outcome in `SCAResult.starts`.
+
+    Raises
+    ------
+    NoFeasiblePlanError
+        If no start is feasible (the heuristics' message).
+    """
+    began = time.perf_counter()
+    candidates = start_plans(scenario, scheme, settings.starts, start)
+    jobs = [(scenario, scheme, settings, name, plan) for name, plan in candidates]
+    if workers > 1 and len(jobs) > 1:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context) as pool:
+            solved = list(pool.map(_solve, *zip(*jobs, strict=True)))
+    else:
+        solved = [_solve(*job) for job in jobs]
+    outcomes, best, why = [], None, "no feasible start"
+    for (name, _), (result, seconds, failure) in zip(candidates, solved, strict=True):
+        if result is None:
+            why = failure
+            outcomes.append(StartOutcome(name, math.nan, math.nan, 0, seconds))
+            continue
+        method = result.start_method if name == HEURISTICS else name
+        outcomes.append(
+            StartOutcome(method, result.start_cost, result.cost, result.iterations, seconds)
+        )
+        if best is None or result.cost < best.cost:
+            best = dataclasses.replace(result, start_method=method)
+    if best is None:
+        raise NoFeasiblePlanError(why)
+    total = time.perf_counter() - began
+    return dataclasses.replace(
+        best, starts=tuple(outcomes), timings=dataclasses.replace(best.timings, total_s=total)
+    )
