@@ -673,6 +673,18 @@ register_method(
         seeded=False,  # its seed only shifts its window grid
     )
 )
+register_method(
+    MethodSpec(
+        name="sca-starts",  # SCA/BCD from the heuristics' start and two serial plans, cheapest kept
+        run=_sca,
+        settings=_per_preset(
+            {"max_iter": 1, "starts": 3},
+            {"max_iter": 8, "starts": 3},
+            {"max_iter": 20, "starts": 3},
+        ),
+        seeded=False,
+    )
+)
 _DDPG_EPISODES = _per_preset(
     {"episodes": 2, "max_slots": 40},
     {"episodes": 30},

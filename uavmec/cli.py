@@ -1033,7 +1033,22 @@ def bound_command(scenario_file: Path | None, scheme: str, as_json: bool, method
     metavar="PLAN.csv",
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     default=None,
-    help="Polish this feasible plan (a learner's, say) instead of the heuristics' start.",
+    help="Polish this feasible plan (a learner's, say) instead of the heuristics' start "
+    "(with --starts above 1: besides them).",
+)
+@click.option(
+    "--starts",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Run from this many starts and keep the cheapest result: the heuristics' start, then "
+    "serial plans of the lower bound's ranked completion orders [default: SCASettings' 1].",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Processes the starts run in side by side (the result does not depend on it).",
 )
 def optimize_command(
     scenario_file: Path | None,
@@ -1043,6 +1058,8 @@ def optimize_command(
     max_iter: int | None,
     seed: int,
     start_file: Path | None,
+    starts: int | None,
+    workers: int,
 ) -> None:
     """SCA/BCD optimiser: improve a feasible plan over power, CPU and trajectory.
 
@@ -1066,6 +1083,8 @@ def optimize_command(
         except PlanError as error:
             raise click.ClickException(str(error)) from None
     limits = {} if max_iter is None else {"max_iter": max_iter}
+    if starts is not None:
+        limits["starts"] = starts
     settings = SCASettings(seed=seed, **limits)
     # The optimiser logs a line per round; show them on stderr while it runs.
     progress = logging.getLogger("solvers.sca")
@@ -1074,7 +1093,7 @@ def optimize_command(
     level = progress.level
     progress.setLevel(logging.INFO)
     try:
-        result = optimize(resolved, scheme, settings, start=start)
+        result = optimize(resolved, scheme, settings, start=start, workers=workers)
     except NoFeasiblePlanError as error:
         where = "" if start_file is None else f"{start_file}: "
         raise click.ClickException(f"{where}{error}") from None
@@ -1087,7 +1106,15 @@ def optimize_command(
             result.write_history(history_file)
         click.echo(f"wrote {history_file} ({len(result.history)} records)")
     timings = result.timings
-    origin = result.start_method if start_file is None else str(start_file)
+    for outcome in result.starts:
+        reached = "no feasible start" if outcome.cost != outcome.cost else (
+            f"{outcome.start_cost:.6g} -> {outcome.cost:.6g} in {outcome.iterations} round(s)"
+        )  # fmt: skip
+        click.echo(f"start {outcome.method}: {reached}, {outcome.seconds:.3g} s")
+    given = start_file is not None and result.start_method == "given plan"
+    origin = str(start_file) if given or (start_file is not None and not result.starts) else (
+        result.start_method
+    )  # fmt: skip
     click.echo(
         f"started from {origin} (cost {result.start_cost:.6g}); {result.iterations} "
         f"round(s), {result.stop_reason}; {timings.total_s:.3g} s ({timings.solves} solves: "
