@@ -229,10 +229,11 @@ def test_loitering_against_hovering(scenario):
 # --- "The SCA/BCD optimiser" --------------------------------------------------------------------
 def test_sca_on_the_paper_scenario(heuristics, sca):
     printed = stated(
-        "| cost U_c (start, all-local {}) | {} ({} shared-hover, {}%) | {} ({} shared-hover, {}%) |"
+        "| cost U_c (start, all-local {}) | {} ({} serial, {}%) | {} ({} shared-hover, {}%) |"
     )
     noma, tdma = sca["noma"], sca["tdma"]
-    assert noma.start_method == tdma.start_method == "shared-hover"
+    assert noma.start_method == "serial (1, 3, 2, 5, 4)"
+    assert tdma.start_method == "shared-hover"
     assert noma.evaluation.feasible and tdma.evaluation.feasible
     assert_printed(
         (
@@ -255,8 +256,8 @@ def test_sca_on_the_paper_scenario(heuristics, sca):
             100.0 * sca_spread(tdma.cost) / tdma.start_cost,
         ),
     )
-    printed = stated("| rounds, subproblem solves | {}, {} | {}, {} (converged) |")
-    assert tdma.stop_reason.startswith("converged") and not noma.stop_reason.startswith("conv")
+    printed = stated("| rounds, subproblem solves | {}, {} (converged) | {}, {} (converged) |")
+    assert tdma.stop_reason.startswith("converged") and noma.stop_reason.startswith("converged")
     assert_printed(
         (noma.iterations, noma.timings.solves, tdma.iterations, tdma.timings.solves), printed
     )
@@ -280,7 +281,8 @@ def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
     start, 15-25 s apiece) are measurements, not rerun here."""
     noma_start, _, _, tdma_start, _, _, sca_noma, sca_tdma = stated(
         "Paper layout, 20 rounds, from fly-and-serve: NOMA {} to {} ({} s), TDMA {} to {} ({} s), "
-        "against {} and {} from the heuristics' own start (shared-hover)."
+        "against {} and {} from the optimiser's own start (the serial plan in NOMA, shared-hover "
+        "in TDMA)."
     )
     assert_printed(
         (

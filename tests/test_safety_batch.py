@@ -86,7 +86,8 @@ def test_batched_steps_end_where_steps_one_by_one_end():
     assert moved.any() and not moved.all()
 
 
-def test_one_layout_is_shared_by_every_row(scenario=Scenario()):
+def test_one_layout_is_shared_by_every_row():
+    scenario = Scenario()
     rng = np.random.default_rng(11)
     _, here, remaining, proposed, power, cpu = _rows(scenario, rng)
     lay = layout(scenario)

@@ -183,9 +183,7 @@ def test_the_built_in_specs():
     assert {n for n, s in METHODS.items() if s.paper_layout_only} == shipped
     assert all(METHODS[n].fixed_seeds == (0, 1, 2) for n in shipped)
     # the shipped policies, zero-shot on every layout and polished, are in the main table
-    assert {"general", "general+sca", "sca", "sca-starts", "shared-hover"} <= set(
-        compare_methods()
-    )
+    assert {"general", "general+sca", "sca", "sca-starts", "shared-hover"} <= set(compare_methods())
     # SCA/BCD from several starts: the same rounds as SCA/BCD's at every preset
     for preset in ("quick", "default", "paper"):
         assert METHODS["sca-starts"].settings[preset] == {

@@ -30,14 +30,20 @@ __all__ = ["HEURISTICS", "optimize_from_starts", "start_plans"]
 HEURISTICS = "heuristics"
 
 
-def start_plans(scenario, scheme: str, starts: int, given: Plan | None = None):
+def start_plans(
+    scenario, scheme: str, starts: int, given: Plan | None = None, *, serial_start: bool = True
+):
     """The starts of a multi-start solve, in the order tried: (name, plan), the heuristics'
     start as None (`optimize_once` picks it), then serial plans of the bound's ranked orders up
-    to `starts` in all (an order whose serial plan is infeasible is passed over), then the
-    caller's plan."""
+    to `starts` in all (an order whose serial plan is infeasible is passed over, and so is the
+    bound's own order where the heuristics already count its serial plan), then the caller's
+    plan."""
     chosen: list[tuple[str, Plan | None]] = [(HEURISTICS, None)]
     if starts > 1:
-        for order in lower_bound(scenario, scheme).ranked_orders:
+        ranked = lower_bound(scenario, scheme).ranked_orders
+        if serial_start and scheme == "noma":
+            ranked = ranked[1:]  # already among the heuristics' starts
+        for order in ranked:
             if len(chosen) >= starts:
                 break
             try:
@@ -79,7 +85,9 @@ def optimize_from_starts(
         If no start is feasible (the heuristics' message).
     """
     began = time.perf_counter()
-    candidates = start_plans(scenario, scheme, settings.starts, start)
+    candidates = start_plans(
+        scenario, scheme, settings.starts, start, serial_start=settings.serial_start
+    )
     jobs = [(scenario, scheme, settings, name, plan) for name, plan in candidates]
     if workers > 1 and len(jobs) > 1:
         context = multiprocessing.get_context("spawn")

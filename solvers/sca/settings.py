@@ -97,6 +97,10 @@ class SCASettings:
         True: each subproblem is built and compiled once per process and re-solved with new
         parameter values. False: rebuilt from scratch for every solve (the benchmark's
         comparison).
+    serial_start : bool
+        With NOMA, count the serial plan of the lower bound's completion order among the
+        heuristics' starts (`solvers.sca.start`); False leaves the two other heuristics only
+        (what the optimiser did before it).
     starts : int
         Starts SCA/BCD runs from, the cheapest result kept (`solvers.sca.multistart`): the
         heuristics' start, then serial plans (`solvers.baselines.serial_plan`) of the lower
@@ -122,6 +126,7 @@ class SCASettings:
     add_transmissions: bool = True
     solver_attempts: tuple[SolverAttempt, ...] = field(default=DEFAULT_SOLVER_ATTEMPTS)
     reuse_problems: bool = True
+    serial_start: bool = True
     starts: int = 1
 
     def __post_init__(self) -> None:

@@ -1,13 +1,19 @@
 """A feasible starting plan, and the early "no feasible plan" verdicts that name user and bound.
 
-The optimiser starts from the better (lower true cost) feasible plan of two heuristics:
+The optimiser starts from the best (lowest true cost) feasible plan of these heuristics:
 
 - `fly_and_serve_plan` (solvers.baselines): visit the users one by one and hover above each;
 - `shared_hover_plan` (solvers.baselines): hover where the users still holding data finish
   soonest together, all of them transmitting at once (in their own shares with TDMA, where
   nobody interferes), and move on as they finish. Fly-and-serve often runs out of UAV energy
   with TDMA on random layouts, as one user's 1/K share makes every hover long; a shared hover
-  point serves all K shares at once.
+  point serves all K shares at once;
+- with NOMA (and `SCASettings.serial_start`), `serial_plan` (solvers.baselines) of the lower
+  bound's completion order: one user at a time, nobody interfering with it. SCA/BCD from it
+  ends cheaper than from the other two on every NOMA layout measured (the paper's and random
+  layouts 1-8: 14.02 against 15.45 on the paper's) and in fewer rounds; with TDMA its plans
+  overspend the UAV's energy on the layouts measured (every user waits for the UAV in turn),
+  so it is not tried there (a multi-start solve, `SCASettings.starts`, tries it in both).
 
 If neither is feasible, both again with ``loiter=True`` (back and forth at the economical speed
 instead of hovering, a quarter less propulsion power) and as many slots as the budget lasts at
@@ -40,11 +46,20 @@ from solvers.baselines import (
     InfeasiblePlanError,
     NoFeasiblePlanError,
     fly_and_serve_plan,
+    serial_plan,
     shared_hover_plan,
     what_breaks,
 )
+from solvers.bound import lower_bound
 
-__all__ = ["GIVEN_PLAN", "StartingPlan", "check_secrecy_reachable", "given_start", "starting_plan"]
+__all__ = [
+    "GIVEN_PLAN",
+    "StartingPlan",
+    "check_secrecy_reachable",
+    "given_start",
+    "serial_start",
+    "starting_plan",
+]
 
 
 # The method name of a start the caller gives (`given_start`).
@@ -130,6 +145,10 @@ def starting_plan(context) -> StartingPlan:
             except NoFeasiblePlanError:
                 continue
             candidates.append(StartingPlan(name, plan, evaluate(s, plan, scheme)))
+        if not loiter and scheme == "noma" and context.settings.serial_start:
+            serial = serial_start(s, scheme)
+            if serial is not None:
+                candidates.append(serial)
         feasible = [c for c in candidates if c.evaluation.feasible]
         if feasible:
             return min(feasible, key=lambda c: c.evaluation.cost)
@@ -139,6 +158,20 @@ def starting_plan(context) -> StartingPlan:
             "to the eavesdropper's disk"
         )
     raise NoFeasiblePlanError(_why_infeasible(s, min(candidates, key=_shortfall)))
+
+
+def serial_start(scenario, scheme: str, order=None) -> StartingPlan | None:
+    """`serial_plan` of `order` (by default the lower bound's completion order) as a start,
+    named by its order; None where it is infeasible."""
+    if order is None:
+        order = lower_bound(scenario, scheme).order
+    if not order:  # the relaxed bound (large K) ranks no order
+        return None
+    try:
+        plan = serial_plan(scenario, order, scheme)
+    except InfeasiblePlanError:
+        return None
+    return StartingPlan(f"serial {tuple(order)}", plan, evaluate(scenario, plan, scheme))
 
 
 def _shortfall(candidate: StartingPlan) -> tuple[float, int]:
