@@ -9,12 +9,11 @@ bound took (target: <= 5 s); then the cost of SCA/BCD (`solvers.sca.optimize`, a
 scheme) and of the heuristics, each with its gap to the bound, gap = cost / bound - 1 (target
 for the best method: <= 15%).
 
-With NOMA the bound's completion order also suggests a plan: serve one user at a time in that
-order at P_max (the others silent, so nobody is interfered with at the UAV), flying at full
-speed to the user being served and, a few slots before it finishes, on to the next
-(`sequential_plan`, a probe of this benchmark, not a method of the project); it is printed
-with its gap, and again after SCA/BCD polishes it (`optimize(..., start=plan)`), to show how
-much of SCA/BCD's gap is its start rather than the bound.
+The bound's completion order also suggests a plan: serve one user at a time in that order
+(`solvers.baselines.serial_plan`), which SCA/BCD counts among its NOMA starts; it is printed
+with its gap, and in NOMA SCA/BCD is run once more without it (`SCASettings(serial_start=
+False)`, the other heuristics' start only), to show how much of SCA/BCD's gap was its start
+rather than the bound.
 
 `--scaling`: the time and peak memory of the bound against K (random layout 0), the exact
 method (every set of users, `method="exact"`, K <= `EXACT_MAX_USERS`) beside the relaxed one
@@ -26,66 +25,29 @@ limit in those processes, to measure what it avoids (K = 12: 34 s, K = 14: 326 s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import resource
 import subprocess
 import sys
 import time
 
-import numpy as np
-
 from model.evaluate import evaluate
-from model.plan import Plan
 from model.scenario import Scenario
-from model.transition import initial_state, layout, slot_transition
-from solvers.baselines import fly_and_serve_plan, local_plan, shared_hover_plan
-from solvers.bound import lower_bound
-from solvers.safety import safe_next_position
+from solvers.baselines import (
+    InfeasiblePlanError,
+    fly_and_serve_plan,
+    local_plan,
+    serial_plan,
+    shared_hover_plan,
+)
+from solvers.bound import certified_gap, lower_bound
 
 TARGET_SECONDS = 5.0
 TARGET_GAP = 0.15
 SCALING_USERS = (5, 8, 10, 20, 50, 100)
 TARGET_LARGE_K_SECONDS = 60.0
 TARGET_LARGE_K_MB = 2048.0
-
-
-LEAD_SLOTS = (0, 2, 4, 6, 8)
-
-
-def sequential_plan(scenario, order, lead_slots: int, scheme: str = "noma") -> Plan:
-    """One user at a time in `order` (users from 0) at P_max, every CPU at F_max; the UAV flies
-    at full speed to the user served, or to the next one once the user served has less left
-    than `lead_slots` of its last slot's offloaded bits; the safety layer's trajectory step
-    keeps d_min from the disk and the altitude box."""
-    s = scenario
-    layout_ = layout(s)
-    state = initial_state(s)
-    positions, powers, cpus = [state.position_m], [], []
-    step_m = s.max_speed_mps * s.slot_s
-    last_bits = np.zeros(s.num_users)
-    cpu = np.full(s.num_users, s.max_user_cpu_hz)
-    while (state.remaining_bits > 0.0).any() and len(powers) < 4 * s.uav_energy_budget_j:
-        waiting = [k for k in order if state.remaining_bits[k] > 0.0]
-        user = waiting[0]
-        heading = user
-        if len(waiting) > 1 and state.remaining_bits[user] < lead_slots * last_bits[user]:
-            heading = waiting[1]
-        target = np.array([*s.users_xy[heading], s.min_altitude_m])
-        offset = target - state.position_m
-        distance = float(np.sqrt(offset @ offset))
-        there = target if distance <= step_m else state.position_m + offset * step_m / distance
-        there, _ = safe_next_position(s, state.position_m, there)
-        power = np.zeros(s.num_users)
-        power[user] = s.max_tx_power_w
-        outcome = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme)
-        last_bits = np.where(
-            outcome.flows.offloaded_bits > 0.0, outcome.flows.offloaded_bits, last_bits
-        )
-        state = outcome.state
-        positions.append(state.position_m)
-        powers.append(power)
-        cpus.append(cpu)
-    return Plan(np.array(positions), np.array(powers), np.array(cpus))
 
 
 def costs_of(scenario, scheme: str, with_sca: bool, order) -> dict[str, float]:
@@ -96,24 +58,18 @@ def costs_of(scenario, scheme: str, with_sca: bool, order) -> dict[str, float]:
         "shared-hover": shared_hover_plan(scenario, scheme),
     }
     costs = {}
-    sequential = None
-    if scheme == "noma":
-        candidates = [sequential_plan(scenario, order, lead) for lead in LEAD_SLOTS]
-        results = [evaluate(scenario, plan, scheme) for plan in candidates]
-        feasible = [(r.cost, i) for i, r in enumerate(results) if r.feasible]
-        if feasible:
-            sequential = candidates[min(feasible)[1]]
-            plans["sequential (bound's order)"] = sequential
+    with contextlib.suppress(InfeasiblePlanError):  # no serial plan: no row
+        plans["serial (bound's order)"] = serial_plan(scenario, order, scheme)
     if with_sca:
-        from solvers.sca import optimize
+        from solvers.sca import SCASettings, optimize
 
         started = time.perf_counter()
         result = optimize(scenario, scheme)
         costs[f"SCA/BCD ({time.perf_counter() - started:.1f} s)"] = result.cost
-        if sequential is not None:
+        if scheme == "noma":
             started = time.perf_counter()
-            result = optimize(scenario, scheme, start=sequential)
-            name = f"SCA/BCD from sequential ({time.perf_counter() - started:.1f} s)"
+            result = optimize(scenario, scheme, SCASettings(serial_start=False))
+            name = f"SCA/BCD without the serial start ({time.perf_counter() - started:.1f} s)"
             costs[name] = result.cost
     for name, plan in plans.items():
         result = evaluate(scenario, plan, scheme)
@@ -143,14 +99,14 @@ def report(scenario, scheme: str, with_sca: bool) -> None:
         "    each user alone needs at least "
         + ", ".join(f"U{k + 1} {t:.1f} s" for k, t in enumerate(bound.user_delay_s))
     )
-    costs = costs_of(scenario, scheme, with_sca, [user - 1 for user in bound.order])
+    costs = costs_of(scenario, scheme, with_sca, bound.order)
     best = min(costs.values())
     for name, cost in sorted(costs.items(), key=lambda item: item[1]):
-        print(f"  {name:<36} cost {cost:9.4f}   gap {cost / bound.value - 1:8.1%}")
+        print(f"  {name:<36} cost {cost:9.4f}   gap {certified_gap(cost, bound.value):8.1%}")
     sca = [cost for name, cost in costs.items() if name.startswith("SCA/BCD (")]
     for label, cost in (("SCA/BCD's", sca[0] if sca else None), ("best plan's", best)):
         if cost is not None:
-            gap = cost / bound.value - 1
+            gap = certified_gap(cost, bound.value)
             verdict = "met" if gap <= TARGET_GAP else "NOT met"
             print(f"  {label} gap {gap:.1%} (target <= {TARGET_GAP:.0%}: {verdict})")
 

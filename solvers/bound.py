@@ -29,6 +29,10 @@ The argument
 (A3) **Eavesdropper.** R^ub_{k,E} of the model is at least its value with every user that
      counts as interference at E (`weaker_everywhere`) sending at P_max: interference only
      lowers E's rate, and no other user is ever counted.
+(A3') **R^sec_min.** A transmission below R^sec_min breaks eq. (ratesec), so a user whose
+     secrecy ceiling alone at P_max in a cell (A2's gain, no interference at the UAV, A3's E)
+     is below R^sec_min delta never sends from that cell: its SNR ceiling there is 0 in
+     everything below (`_secure_cells_only`).
 (A4) **What a slot can deliver.** In one slot at one cell, for every set T of users,
      NOMA: sum_{k in T} L^off_k <= delta [B log2(1 + sum_{k in T'} h_k p_k / sigma^2)
      - sum_{k in T'} R^ub_{k,E}] for the subset T' of T with a positive secrecy rate (the SIC
@@ -121,6 +125,7 @@ from model.transition import FEASIBILITY_RTOL, check_scheme, time_share
 __all__ = [
     "Bound",
     "cell_gain_ceiling",
+    "certified_gap",
     "least_propulsion_power_w",
     "lower_bound",
     "vertex_sum_ceiling_bits",
@@ -201,11 +206,25 @@ class Bound:
         }
 
 
+def certified_gap(cost, bound_value):
+    """How far a feasible plan of `cost` can be above the best plan, at most: cost / bound - 1.
+
+    Broadcasts over arrays; NaN where the bound is not positive (no ratio to speak of) or the
+    cost is not finite (no feasible plan). The cost must be a feasible plan's: an infeasible
+    plan may be cheaper than the bound and has no gap."""
+    cost = np.asarray(cost, dtype=float)
+    bound_value = np.asarray(bound_value, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gap = np.where((bound_value > 0.0) & np.isfinite(cost), cost / bound_value - 1.0, np.nan)
+    return gap if gap.ndim else float(gap)
+
+
 ARGUMENTS = {
     "delay": (
         "A1 reach: slot n within n V_max delta of q_S(0), altitude box, d_min from the disk",
         "A2 gain ceiling per cell: least distance, least excess loss over its elevations",
         "A3 eavesdropper rate at least its value with every counted interferer at P_max",
+        "A3' a user whose secrecy ceiling in a cell is below R^sec_min never sends from it",
         "A4 per slot: NOMA multiple-access sum rate at vertex powers / TDMA time shares, "
         "UAV CPU cap, local computing at F_max",
         "A5 endurance: no offloading after budget / (delta min P_v) slots",
@@ -222,14 +241,14 @@ ARGUMENTS = {
 
 RELAXED_ARGUMENTS = {
     "delay": (
-        *ARGUMENTS["delay"][:3],
+        *ARGUMENTS["delay"][:4],
         "A4 per slot and set size i: the i largest SNR ceilings' sum rate less the i smallest "
         "eavesdropper rates (NOMA), the i largest single-user ceilings, UAV CPU cap, local "
         "computing at F_max",
-        ARGUMENTS["delay"][4],
+        ARGUMENTS["delay"][5],
         "R chain over set sizes: the i-th completion no earlier than the least makespan of "
         "any i users (unweighted, weighted, and the i-th least makespan alone)",
-        ARGUMENTS["delay"][7],
+        ARGUMENTS["delay"][8],
     ),
 }
 
@@ -618,7 +637,9 @@ def relaxed_chain_slots(scenario, scheme, cell_m, layer_m, serving_max, need_bit
     alone = np.full((full_slot + 1, k), local)
     for first in range(0, grid.reach.size, RELAXED_CHUNK_CELLS):
         part = slice(first, first + RELAXED_CHUNK_CELLS)
-        snr = _uav_snr(s, grid.low[part], grid.high[part], grid.rim[part], eve)
+        snr = _secure_cells_only(
+            s, _uav_snr(s, grid.low[part], grid.high[part], grid.rim[part], eve), eve
+        )
         user_bits = _secrecy_bits(s, snr, eve, cap)  # (c, K), capped
         best_sum = np.cumsum(-np.sort(-user_bits, axis=1), axis=1)  # sum of the i largest c_k
         if scheme == "noma":
@@ -806,6 +827,19 @@ def _uav_snr(s, grid_low, grid_high, grid_rim, eve: _Eve):
     return np.where(eve.insecure, 0.0, snr)
 
 
+def _secure_cells_only(s, snr_at_uav, eve: _Eve):
+    """(M, K) the SNR ceilings with 0 where a user cannot transmit at all (step A3'): a
+    transmission below R^sec_min breaks eq. (ratesec), so in a feasible plan a user whose
+    secrecy ceiling alone at P_max in a cell (the most any power, any interference and any SIC
+    order give it there) is below R^sec_min delta never sends from that cell, neither
+    offloading nor interfering."""
+    ceiling_bits = offloaded_bits(
+        secrecy_rate_bps(rate_bps(snr_at_uav, s.bandwidth_hz, eve.share), eve.rate_bps), s.slot_s
+    ) * (1.0 + CEILING_RTOL)
+    least_bits = s.min_secrecy_rate_bps * s.slot_s * (1.0 - RELAXED_RTOL)
+    return np.where(ceiling_bits < least_bits, 0.0, snr_at_uav)
+
+
 def _secrecy_bits(s, snr_at_uav, eve: _Eve, cpu_cap_bits):
     """(M, K) each user's secrecy ceiling alone at P_max, bits per slot, capped by the CPU."""
     user_bits = offloaded_bits(
@@ -831,7 +865,7 @@ def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
     grid = _grid(s, cell_m, layer_m, serving_max, 1 << k, MAX_TABLE_ENTRIES)
     # A2-A4: ceilings per cell.
     eve = _eve(s, scheme)
-    snr_at_uav = _uav_snr(s, grid.low, grid.high, grid.rim, eve)
+    snr_at_uav = _secure_cells_only(s, _uav_snr(s, grid.low, grid.high, grid.rim, eve), eve)
     cpu_cap_bits = _cpu_cap_bits(s)
     user_bits = _secrecy_bits(s, snr_at_uav, eve, cpu_cap_bits)
     if scheme == "noma":

@@ -50,6 +50,7 @@ def with_lower_bounds(runs: pd.DataFrame, cells, scenario: Scenario) -> pd.DataF
     bounds = np.asarray(bounds, dtype=float)
     feasible = runs["feasible"].fillna(False).astype(bool).to_numpy()
     cost = runs["cost"].to_numpy(dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gap = np.where(feasible & (bounds > 0.0), cost / bounds - 1.0, np.nan)
+    from solvers.bound import certified_gap
+
+    gap = np.where(feasible, certified_gap(cost, bounds), np.nan)
     return runs.assign(lower_bound=bounds, gap_to_bound=gap)

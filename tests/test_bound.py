@@ -187,13 +187,30 @@ def test_bound_below_sca(case, scheme):
 def test_paper_scenario_bound_below_reference_costs(scenario):
     """The paper scenario: below the heuristics and the README's SCA/BCD costs, and tighter
     than the chain bound alone."""
-    for scheme, sca_cost in (("noma", 15.45), ("tdma", 31.15)):
+    for scheme, sca_cost in (("noma", 14.02), ("tdma", 31.15)):
         bound = lower_bound(scenario, scheme)
         costs = feasible_costs(scenario, scheme, np.random.default_rng(0))
         costs["sca (reference)"] = sca_cost - 0.005
         assert_below(bound, costs)
         assert bound.method == "orders" and bound.delay_s >= bound.chain_delay_s
         assert bound.seconds < 30.0
+
+
+def test_min_secrecy_rate_rules_users_out_of_cells(scenario):
+    """Step A3': without the jammer E hears the users well, so in their 1/K TDMA shares most
+    cells give a user less than R^sec_min; the bound counts no delivery there. It is then well
+    above the bound that ignores R^sec_min (the same scenario with R^sec_min = 0, which admits
+    more plans) and still below the scenario's feasible plans."""
+    unjammed = dataclasses.replace(scenario, jammer_power_w=0.0)
+    bound = lower_bound(unjammed, "tdma")
+    ignoring = lower_bound(dataclasses.replace(unjammed, min_secrecy_rate_bps=0.0), "tdma")
+    assert bound.value > 1.3 * ignoring.value
+    assert_below(bound, feasible_costs(unjammed, "tdma", np.random.default_rng(0)))
+    # NOMA, the jammer on: every useful cell clears R^sec_min; raising it can only raise the bound
+    stricter = dataclasses.replace(
+        scenario, min_secrecy_rate_bps=4.0 * scenario.min_secrecy_rate_bps
+    )
+    assert lower_bound(stricter, "noma").value >= lower_bound(scenario, "noma").value
 
 
 # --- (b) a single user beside the UAV's start, by hand -----------------------------------------

@@ -135,3 +135,50 @@ def test_cli_bound_with_infinite_gains(run, tmp_path, fields, insecure):
     assert ("no secure rate" in text) == bool(insecure)
     if insecure:
         assert text.rstrip().splitlines()[5].endswith("users 1")
+
+
+def test_cli_bound_with_a_plan_prints_its_certified_gap(tmp_path):
+    """`uavmec bound --plan`: a feasible plan's gap is its cost over the bound less 1 (never
+    negative); a plan cut short (data left) is infeasible and has no gap."""
+    from model.evaluate import evaluate
+    from model.plan import Plan
+    from solvers.baselines import shared_hover_plan
+    from solvers.bound import certified_gap
+
+    small = Scenario(num_users=2, users_xy_m=((10.0, 250.0), (60.0, 260.0)))
+    scenario_path = tmp_path / "small.toml"
+    save_scenario(small, scenario_path)
+    plan = shared_hover_plan(small, "tdma")
+    cost = evaluate(small, plan, "tdma").cost
+    plan.to_csv(tmp_path / "plan.csv")
+    runner = CliRunner()
+    args = ["bound", "--scenario", str(scenario_path), "--scheme", "tdma"]
+    result = runner.invoke(main, [*args, "--plan", str(tmp_path / "plan.csv"), "--json"])
+    assert result.exit_code == 0, result.output
+    printed = json.loads(result.output)
+    bound = printed["lower_bound"]
+    assert printed["plan"]["feasible"] and printed["plan"]["cost"] == cost
+    assert printed["plan"]["gap_to_bound"] == pytest.approx(cost / bound - 1.0, rel=1e-12)
+    assert printed["plan"]["gap_to_bound"] >= 0.0
+    text = runner.invoke(main, [*args, "--plan", str(tmp_path / "plan.csv")]).output
+    assert f"certified gap {100.0 * (cost / bound - 1.0):.2f}%" in text
+
+    short = Plan(plan.positions_m[:3], plan.tx_power_w[:2], plan.cpu_hz[:2])
+    short.to_csv(tmp_path / "short.csv")
+    result = runner.invoke(main, [*args, "--plan", str(tmp_path / "short.csv"), "--json"])
+    assert result.exit_code == 0, result.output
+    entry = json.loads(result.output)["plan"]
+    assert not entry["feasible"] and entry["gap_to_bound"] is None
+    assert (
+        "infeasible" in runner.invoke(main, [*args, "--plan", str(tmp_path / "short.csv")]).output
+    )
+
+    not_a_plan = tmp_path / "nothing.csv"
+    not_a_plan.write_text("a,b\n1,2\n")
+    refused = runner.invoke(main, [*args, "--plan", str(not_a_plan)])
+    assert refused.exit_code == 1 and "nothing.csv" in refused.output
+    assert "Traceback" not in refused.output
+
+    assert certified_gap(cost, bound) == pytest.approx(cost / bound - 1.0, rel=1e-12)
+    assert math.isnan(certified_gap(cost, 0.0)) and math.isnan(certified_gap(math.inf, bound))
+    np.testing.assert_array_equal(np.isnan(certified_gap([1.0, np.nan], [2.0, 2.0])), [False, True])

@@ -970,18 +970,48 @@ def rollout_command(checkpoint: Path, scenario_file: Path | None, output: Path) 
     help="exact: over every set of users (K <= 10); relaxed: over set sizes (any K, delay "
     "only); auto: exact up to 10 users, relaxed beyond.",
 )
-def bound_command(scenario_file: Path | None, scheme: str, as_json: bool, method: str) -> None:
+@click.option(
+    "--plan",
+    "plan_file",
+    metavar="PLAN.csv",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="A plan (the best known, e.g. from `uavmec optimize -o`): also print its cost and its "
+    "certified gap, cost / bound - 1, at most how far it is from the best plan.",
+)
+def bound_command(
+    scenario_file: Path | None, scheme: str, as_json: bool, method: str, plan_file: Path | None
+) -> None:
     """A certified lower bound on the cost U_c of every feasible plan (docs/lower-bound.md):
-    its value, its delay and energy parts, the steps they rest on and the time it took."""
-    from solvers.bound import lower_bound
+    its value, its delay and energy parts, the steps they rest on and the time it took; with
+    --plan, how far that plan can be from the best one."""
+    from solvers.bound import certified_gap, lower_bound
 
     resolved = read_scenario(scenario_file)
+    judged = None
+    if plan_file is not None:
+        try:
+            judged = evaluate(resolved, Plan.from_csv(plan_file, resolved), scheme)
+        except PlanError as error:
+            raise click.ClickException(f"{plan_file}: {error}") from None
     try:
         bound = lower_bound(resolved, scheme, method=method)
     except ValueError as error:
         raise click.ClickException(str(error)) from None
+    plan_entry = None
+    if judged is not None:
+        plan_entry = {
+            "file": str(plan_file),
+            "cost": judged.cost,
+            "feasible": judged.feasible,
+            # an infeasible plan may undercut the bound: it has no gap
+            "gap_to_bound": certified_gap(judged.cost, bound.value) if judged.feasible else None,
+        }
     if as_json:
-        click.echo(json.dumps(bound.to_dict(), indent=2, allow_nan=False))
+        entries = bound.to_dict()
+        if plan_entry is not None:
+            entries["plan"] = plan_entry
+        click.echo(json.dumps(entries, indent=2, allow_nan=False))
         return
     order = " ".join(map(str, bound.order)) if bound.order else "none (over set sizes)"
     lines = [
@@ -999,6 +1029,19 @@ def bound_command(scenario_file: Path | None, scheme: str, as_json: bool, method
     for part, steps in bound.arguments.items():
         lines.append(f"  {part} part rests on:")
         lines += [f"    - {step}" for step in steps]
+    if plan_entry is not None:
+        if plan_entry["feasible"]:
+            gap = plan_entry["gap_to_bound"]
+            lines.append(
+                f"plan {plan_file}: cost {judged.cost:.6g}, certified gap "
+                + ("undefined (bound 0)" if gap != gap else f"{gap:.2%}")
+                + " (cost / bound - 1: at most this far above the best plan)"
+            )
+        else:
+            lines.append(
+                f"plan {plan_file}: cost {judged.cost:.6g}, infeasible (`uavmec evaluate` says "
+                "what breaks), so no gap"
+            )
     click.echo("\n".join(lines))
 
 

@@ -197,6 +197,7 @@ def optimize_once(scenario, scheme: str, settings: SCASettings, *, start: Plan |
     started = time.perf_counter()
     context = Context.build(scenario, scheme, settings)
     start = starting_plan(context) if start is None else given_start(context, start)
+    start_s = time.perf_counter() - started
     run = _Run(context, make_iterate(context, start.plan))
     run.record(
         iteration=0,
@@ -258,7 +259,7 @@ def optimize_once(scenario, scheme: str, settings: SCASettings, *, start: Plan |
         iterations=iterations,
         stop_reason=stop_reason,
         history=run.history,
-        timings=run.timings(time.perf_counter() - started),
+        timings=run.timings(time.perf_counter() - started, start_s),
     )
 
 
@@ -279,9 +280,10 @@ class _Run:
         self.solves = 0
 
     # --- bookkeeping --------------------------------------------------------------------------
-    def timings(self, total_s: float) -> Timings:
+    def timings(self, total_s: float, start_s: float) -> Timings:
         return Timings(
             total_s=total_s,
+            start_s=start_s,
             compile_s=self.compile_s,
             cvxpy_s=self.cvxpy_s,
             solver_s=self.solver_s,

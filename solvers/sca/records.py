@@ -53,6 +53,7 @@ class Timings:
     cvxpy_s: float  # cvxpy's own work in every re-solve (parameters, data, unpacking)
     solver_s: float  # the solvers' own time
     solves: int  # subproblem solves
+    start_s: float = 0.0  # choosing the start: the heuristics, the bound of the serial start
 
     @property
     def cvxpy_share(self) -> float:
