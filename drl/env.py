@@ -240,6 +240,19 @@ def peak_secrecy_rate_bps(scenario: Scenario, scheme: str) -> float:
     return float(rate_bps(sinr, scenario.bandwidth_hz, time_share(scheme, scenario.num_users))[0])
 
 
+def shaping_reward(tail_cost_before, tail_cost_after, discount):
+    """Potential-based shaping gamma Phi(s') - Phi(s), Phi(s) = -(the cost of finishing locally
+    from s), Phi = 0 once done (pass a tail cost of 0 after the last slot). Broadcasts."""
+    return tail_cost_before - discount * tail_cost_after
+
+
+def slot_reward(reward_offload, cost, tail_cost, penalty_intervention, shaping):
+    """A slot's reward: the offloading credit less the slot's cost U_c(n), the local tail's
+    cost where the mission ends, the safety layer's intervention penalty, plus the shaping
+    (0 without it). Broadcasts over environments."""
+    return reward_offload - cost - tail_cost - penalty_intervention + shaping
+
+
 class UavMecEnv(gym.Env):
     """The UAV-MEC system of the paper as an MDP: one step is one slot of length delta_t.
 
@@ -577,8 +590,8 @@ class UavMecEnv(gym.Env):
             # in one sum at the mission's end; it leaves the optimal policy unchanged.
             before = float(local_tail_cost(s, state.remaining_bits))
             after = 0.0 if terminated else float(local_tail_cost(s, self._state.remaining_bits))
-            shaping = before - self.shaping_discount * after
-        reward = reward_offload - cost - tail_cost - penalty_intervention + shaping
+            shaping = shaping_reward(before, after, self.shaping_discount)
+        reward = slot_reward(reward_offload, cost, tail_cost, penalty_intervention, shaping)
         info = {
             "slot": self._slot - 1,
             "reward_offload": reward_offload,

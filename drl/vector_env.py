@@ -33,7 +33,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from drl.env import _FLAG_PLAN, UavMecEnv
+from drl.env import _FLAG_PLAN, UavMecEnv, shaping_reward, slot_reward
 from model.constraints import SlotViolations
 from model.evaluate import Rollout, summarize
 from model.plan import Plan
@@ -190,8 +190,8 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         if first.shaping_discount is not None:  # as in `UavMecEnv`: gamma Phi(s') - Phi(s)
             before = local_tail_cost(s, state.remaining_bits)
             after = np.where(terminated, 0.0, local_tail_cost(s, remaining))
-            shaping = before - first.shaping_discount * after
-        reward = reward_offload - cost - tail_cost - penalty_intervention + shaping
+            shaping = shaping_reward(before, after, first.shaping_discount)
+        reward = slot_reward(reward_offload, cost, tail_cost, penalty_intervention, shaping)
 
         info = {
             "slot": self._slot - 1,
