@@ -6,6 +6,9 @@ runs.csv without its timing columns, its `ddpg` rows renamed `ddpg-paper` and `d
 recorded again when collision avoidance came to hold along each slot's whole flight instead of at
 its ends (SCA/BCD's trajectory now keeps every segment out of the keep-out region: its costs moved
 by at most 4e-8 relative, its UAV energy by up to 1.2e-3, the route round the disk being another).
+The two NOMA SCA/BCD rows were recorded again when SCA/BCD's NOMA start came to count the serial
+plan of the lower bound's completion order (`SCASettings.serial_start`, issue 21), a change of
+result by design: paper 20.764 -> 14.116, random-0 22.755 -> 17.554 at the quick preset's rounds.
 
 The record was made on another machine, and numpy's, libm's and torch's kernels round the last
 bit differently from one CPU to another. The heuristics and all-local are closed-form physics:

@@ -16,10 +16,11 @@ from solvers.baselines import (
     fly_and_serve_plan,
     shared_hover_plan,
 )
+from solvers.bound import lower_bound
 from solvers.sca import optimize
 from solvers.sca.context import Context
 from solvers.sca.settings import SCASettings
-from solvers.sca.start import check_secrecy_reachable, starting_plan
+from solvers.sca.start import check_secrecy_reachable, serial_start, starting_plan
 
 
 def unreachable_user_scenario() -> Scenario:
@@ -43,15 +44,24 @@ def test_shared_hover_is_feasible_with_tdma_on_random_layouts(seed):
 
 
 @pytest.mark.parametrize("scheme", ["noma", "tdma"])
-def test_starting_plan_is_the_cheaper_feasible_heuristic(scheme):
+def test_starting_plan_is_the_cheapest_feasible_heuristic(scheme):
+    """Fly-and-serve and shared-hover, and with NOMA the serial plan of the bound's order; with
+    `serial_start=False` the first two only."""
     scenario = Scenario()
-    start = starting_plan(Context.build(scenario, scheme, SCASettings()))
-    assert start.evaluation.feasible
     costs = []
     for make in (shared_hover_plan, fly_and_serve_plan):
         result = evaluate(scenario, make(scenario, scheme), scheme)
         if result.feasible:
             costs.append(result.cost)
+    without = starting_plan(Context.build(scenario, scheme, SCASettings(serial_start=False)))
+    assert without.evaluation.feasible and without.evaluation.cost == min(costs)
+    start = starting_plan(Context.build(scenario, scheme, SCASettings()))
+    assert start.evaluation.feasible
+    if scheme == "noma":
+        serial = serial_start(scenario, scheme)
+        assert serial.method == f"serial {lower_bound(scenario, scheme).order}"
+        costs.append(serial.evaluation.cost)
+        assert start.method == serial.method  # on the paper layout it is the cheapest
     assert start.evaluation.cost == min(costs)
 
 

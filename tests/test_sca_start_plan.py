@@ -1,5 +1,6 @@
 """SCA/BCD from the caller's plan: `optimize(..., start=plan)` and `uavmec optimize --start`."""
 
+import dataclasses
 import itertools
 import math
 
@@ -17,6 +18,7 @@ from solvers.baselines import (
     InfeasiblePlanError,
     NoFeasiblePlanError,
     fly_and_serve_plan,
+    serial_plan,
     shared_hover_plan,
 )
 from solvers.sca import SCASettings, optimize
@@ -61,14 +63,21 @@ def test_a_feasible_start_gives_a_feasible_plan_no_costlier(layout_seed, scheme)
 
 
 def test_the_heuristics_start_given_runs_the_same_optimisation():
-    # On the paper layout the optimiser's own start is shared-hover (NOMA).
+    # On the paper layout the optimiser's own start is shared-hover without the serial start
+    # (NOMA), and the serial plan of the bound's order (1, 3, 2, 5, 4) with it.
     scenario = Scenario()
-    own = optimize(scenario, "noma", SETTINGS)
-    given = optimize(scenario, "noma", SETTINGS, start=shared_hover_plan(scenario, "noma"))
-    assert own.start_method == "shared-hover"
-    for field in ("positions_m", "tx_power_w", "cpu_hz", "uav_serving"):
-        assert np.array_equal(getattr(own.plan, field), getattr(given.plan, field)), field
-    assert own.cost == given.cost and own.start_cost == given.start_cost
+    for settings, plan in (
+        (dataclasses.replace(SETTINGS, serial_start=False), shared_hover_plan(scenario, "noma")),
+        (SETTINGS, serial_plan(scenario, (1, 3, 2, 5, 4), "noma")),
+    ):
+        own = optimize(scenario, "noma", settings)
+        given = optimize(scenario, "noma", settings, start=plan)
+        assert own.start_method == (
+            "serial (1, 3, 2, 5, 4)" if settings.serial_start else "shared-hover"
+        )
+        for field in ("positions_m", "tx_power_w", "cpu_hz", "uav_serving"):
+            assert np.array_equal(getattr(own.plan, field), getattr(given.plan, field)), field
+        assert own.cost == given.cost and own.start_cost == given.start_cost
 
 
 def test_an_infeasible_start_is_refused_naming_what_it_breaks():
