@@ -242,12 +242,31 @@ def stable_baselines3_vector_rate(steps: int, num_envs: int, *, flush_denormal: 
     return rate
 
 
+@contextlib.contextmanager
+def layer_timed(module, seconds: list[float]):
+    """Within the block, every call of `module.shield_decision` (the safety layer as that module
+    calls it) appends its wall time to `seconds`; the layer is put back after."""
+    decide = module.shield_decision
+
+    def timed_decision(*args, **kwargs):
+        start = time.perf_counter()
+        decision = decide(*args, **kwargs)
+        seconds.append(time.perf_counter() - start)
+        return decision
+
+    module.shield_decision = timed_decision
+    try:
+        yield
+    finally:
+        module.shield_decision = decide
+
+
 def vector_breakdown(num_envs: int, repeat: int = 200) -> tuple[float, float, float]:
     """Median milliseconds of one update and of one collect-and-store step of `num_envs`
     environments (the actor's batch, the batched step, the buffer's batch), and the safety
     layer's microseconds per environment-slot inside that step."""
     from drl import vector_env
-    from drl.runs import vector_environment_of
+    from drl.runs import stored_next_observation, vector_environment_of
 
     config = vector_config(num_envs)
     k = Scenario().num_users
@@ -257,45 +276,32 @@ def vector_breakdown(num_envs: int, repeat: int = 200) -> tuple[float, float, fl
     buffer = ReplayBuffer(10_000, inputs, action_size(k), np.random.default_rng(0))
     envs = vector_environment_of(config, Scenario(), "noma")
     layer_s: list[float] = []
-    decide = vector_env.shield_decision
+    with layer_timed(vector_env, layer_s):
+        rng = np.random.default_rng(1)
+        observation, _ = envs.reset(seed=0)
 
-    def timed_decision(*args, **kwargs):
-        start = time.perf_counter()
-        decision = decide(*args, **kwargs)
-        layer_s.append(time.perf_counter() - start)
-        return decision
+        def collect():
+            nonlocal observation
+            action = agent.explore_batch(observation, 0.3, rng)
+            next_observation, reward, terminated, truncated, info = envs.step(action)
+            final = stored_next_observation(terminated | truncated, next_observation, info)
+            buffer.add_batch(observation, action, reward, final, terminated)
+            observation = next_observation
 
-    vector_env.shield_decision = timed_decision
-    rng = np.random.default_rng(1)
-    observation, _ = envs.reset(seed=0)
-
-    def collect():
-        nonlocal observation
-        action = agent.explore_batch(observation, 0.3, rng)
-        next_observation, reward, terminated, truncated, info = envs.step(action)
-        ended = terminated | truncated
-        final = (
-            np.where(ended[:, None], info["final_obs"], next_observation)
-            if ended.any()
-            else next_observation
-        )
-        buffer.add_batch(observation, action, reward, final, terminated)
-        observation = next_observation
-
-    for _ in range(max(1, 2 * BATCH // num_envs)):
-        collect()
-    for _ in range(100):
-        collect()
-        agent.update(buffer.sample(BATCH))
-    layer_s.clear()
-    update, collecting = [], []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        agent.update(buffer.sample(BATCH))
-        middle = time.perf_counter()
-        collect()
-        update.append(middle - start)
-        collecting.append(time.perf_counter() - middle)
+        for _ in range(max(1, 2 * BATCH // num_envs)):
+            collect()
+        for _ in range(100):
+            collect()
+            agent.update(buffer.sample(BATCH))
+        layer_s.clear()
+        update, collecting = [], []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            agent.update(buffer.sample(BATCH))
+            middle = time.perf_counter()
+            collect()
+            update.append(middle - start)
+            collecting.append(time.perf_counter() - middle)
     layer_us = 1e6 * statistics.median(layer_s) / num_envs
     return 1e3 * statistics.median(update), 1e3 * statistics.median(collecting), layer_us
 
@@ -351,35 +357,23 @@ def environment_step_us(slots: int = 3000) -> tuple[float, float, float]:
     """Median microseconds per environment step with and without the safety layer, on the same
     uniformly random actions (the paper's scenario, NOMA, K = 5), and of the layer's own call
     (`solvers.safety.shield_decision`) in the shielded steps."""
-    from solvers import safety
 
     actions = np.random.default_rng(0).uniform(size=(slots, action_size(Scenario().num_users)))
     actions = actions.astype(np.float32)
     layer_s: list[float] = []
-    decide = safety.shield_decision
-
-    def timed_decision(*args, **kwargs):
-        start = time.perf_counter()
-        decision = decide(*args, **kwargs)
-        layer_s.append(time.perf_counter() - start)
-        return decision
-
     medians = []
     for shield in ("safe", "none"):
         env = UavMecEnv(Scenario(), "noma", shield=shield)
         env.reset(seed=0)
         per_step = []
-        drl_env = sys.modules[UavMecEnv.__module__]
-        drl_env.shield_decision = timed_decision if shield == "safe" else decide
-        try:
+        timing = layer_timed(sys.modules[UavMecEnv.__module__], layer_s)
+        with timing if shield == "safe" else contextlib.nullcontext():
             for action in actions:
                 start = time.perf_counter()
                 _, _, terminated, truncated, _ = env.step(action)
                 per_step.append(time.perf_counter() - start)
                 if terminated or truncated:
                     env.reset()
-        finally:
-            drl_env.shield_decision = decide
         medians.append(1e6 * statistics.median(per_step))
     return medians[0], medians[1], 1e6 * statistics.median(layer_s)
 

@@ -824,10 +824,18 @@ _FLAG_KEYS = tuple(key for key, _, _ in _FLAG_PLAN)
 def _violation_flags(violations: SlotViolations, uav_energy_overrun_j) -> dict[str, bool]:
     """``violates_<kind>`` for every constraint of `model.constraints.CONSTRAINTS`: whether the
     slot breaks it (for any user, where it is per user), as `evaluate` counts it."""
+    return {
+        key: bool(broken)
+        for key, broken in broken_constraints(violations, uav_energy_overrun_j).items()
+    }
+
+
+def broken_constraints(violations: SlotViolations, uav_energy_overrun_j) -> dict[str, np.ndarray]:
+    """`_violation_flags` over leading batch axes (one slot per environment): arrays of bool."""
     flags = {}
     for key, index, per_user in _FLAG_PLAN:
-        amount = uav_energy_overrun_j if index is None else violations[index]
-        flags[key] = bool(amount.any()) if per_user else bool(amount > 0.0)
+        amount = np.asarray(uav_energy_overrun_j if index is None else violations[index])
+        flags[key] = amount.any(axis=-1) if per_user else amount > 0.0
     return flags
 
 

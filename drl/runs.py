@@ -212,22 +212,26 @@ def environment_of(config, scenario: Scenario, scheme: str, *, random_layout=Fal
     """The environment a run with `config` trains and rolls out in (its time limit, silence
     threshold and safety layer); greedy rollouts fly the scenario's or a given layout. A
     general policy's random layouts are drawn from `drl.general.FINE_TUNING_LAYOUT_SEEDS`."""
+    return UavMecEnv(
+        scenario, scheme, shield=config.shield, **_environment_options(config, random_layout)
+    )
+
+
+def _environment_options(config, random_layout: bool) -> dict:
+    """The keywords `UavMecEnv` and `UavMecVectorEnv` share, from a run's config."""
     from drl.general import FINE_TUNING_LAYOUT_SEEDS
 
     general = random_layout and config.observation == "general"
-    return UavMecEnv(
-        scenario,
-        scheme,
-        random_layout=random_layout,
-        layout_seeds=FINE_TUNING_LAYOUT_SEEDS if general else None,
-        max_slots=config.max_slots,
-        silence_threshold=config.silence_threshold,
-        power_action=config.power_action,
-        shield=config.shield,
-        intervention_penalty=config.intervention_penalty,
-        shaping_discount=config.gamma if config.reward_shaping else None,
-        observation=config.observation,
-    )
+    return {
+        "random_layout": random_layout,
+        "layout_seeds": FINE_TUNING_LAYOUT_SEEDS if general else None,
+        "max_slots": config.max_slots,
+        "silence_threshold": config.silence_threshold,
+        "power_action": config.power_action,
+        "intervention_penalty": config.intervention_penalty,
+        "shaping_discount": config.gamma if config.reward_shaping else None,
+        "observation": config.observation,
+    }
 
 
 def run_settings(out_dir) -> tuple[Scenario, str, DDPGConfig]:
@@ -505,12 +509,7 @@ def train(
             )
         next_observation, reward, terminated, truncated, info = envs.step(action)
         ended = terminated | truncated
-        # Bootstrap from the episode's last observation, not the next episode's first.
-        final = (
-            np.where(ended[:, None], info["final_obs"], next_observation)
-            if ended.any()
-            else next_observation
-        )
+        final = stored_next_observation(ended, next_observation, info)
         stored = info["executed_action"] if replay_executed else action
         buffer.add_batch(observation, stored, reward, final, terminated)
         losses = None
@@ -575,23 +574,22 @@ def _kept(checkpoint_path: Path, episodes_done: int) -> str:
 def vector_environment_of(config, scenario: Scenario, scheme: str) -> UavMecVectorEnv:
     """The `config.num_envs` environments a vectorised run trains in: `environment_of`'s, with
     random layouts where the run draws them, stepped as one batch."""
-    from drl.general import FINE_TUNING_LAYOUT_SEEDS
-
-    general = config.random_layout and config.observation == "general"
     return UavMecVectorEnv(
         config.num_envs,
         scenario,
         scheme,
         executed_action=config.replay_action == "executed",
-        random_layout=config.random_layout,
-        layout_seeds=FINE_TUNING_LAYOUT_SEEDS if general else None,
-        max_slots=config.max_slots,
-        silence_threshold=config.silence_threshold,
-        power_action=config.power_action,
-        intervention_penalty=config.intervention_penalty,
-        shaping_discount=config.gamma if config.reward_shaping else None,
-        observation=config.observation,
+        **_environment_options(config, config.random_layout),
     )
+
+
+def stored_next_observation(ended, next_observation, info):
+    """The next observations a vector step's transitions are stored with: where an episode
+    ended, its last observation (`info["final_obs"]`, SAME_STEP autoreset), not the next
+    episode's first, so the critic bootstraps from the state the action led to."""
+    if not ended.any():
+        return next_observation
+    return np.where(ended[:, None], info["final_obs"], next_observation)
 
 
 class _VectorLoop:

@@ -33,7 +33,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from drl.env import _FLAG_PLAN, UavMecEnv, shaping_reward, slot_reward
+from drl.env import UavMecEnv, broken_constraints, shaping_reward, slot_reward
 from model.constraints import SlotViolations
 from model.evaluate import Rollout, summarize
 from model.plan import Plan
@@ -407,10 +407,6 @@ def _row(decision, i: int):
 
 
 def _violation_flags(violations, uav_energy_overrun_j, served) -> dict[str, np.ndarray]:
-    """`drl.env._violation_flags` of each environment's slot, False where it was not played."""
-    flags = {}
-    for key, index, per_user in _FLAG_PLAN:
-        amount = uav_energy_overrun_j if index is None else violations[index]
-        broken = amount.any(axis=-1) if per_user else amount > 0.0
-        flags[key] = broken & served
-    return flags
+    """`drl.env.broken_constraints` of each environment's slot, False where it was not played."""
+    flags = broken_constraints(violations, uav_energy_overrun_j)
+    return {key: broken & served for key, broken in flags.items()}

@@ -51,6 +51,14 @@ SCHEME_OPTION = click.option(
     show_default=True,
     help="Multiple access at the UAV: NOMA, or the TDMA benchmark.",
 )
+NUM_ENVS_OPTION = click.option(
+    "--num-envs",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Environments stepped side by side, one update per step of all (needs the safety "
+    "layer; 1 is the paper's loop).",
+)
 
 
 def read_scenario(scenario_file: Path | None) -> Scenario:
@@ -60,6 +68,15 @@ def read_scenario(scenario_file: Path | None) -> Scenario:
     try:
         return load_scenario(scenario_file)
     except ScenarioError as error:
+        raise click.ClickException(str(error)) from None
+
+
+def read_plan(plan_file: Path, scenario: Scenario) -> Plan:
+    """The plan of a PLAN.csv argument or option for `scenario`, errors turned into a clean CLI
+    message (the file's name and what is wrong)."""
+    try:
+        return Plan.from_csv(plan_file, scenario)
+    except PlanError as error:
         raise click.ClickException(str(error)) from None
 
 
@@ -173,10 +190,7 @@ def evaluate_command(
         [("--per-slot", per_slot)], [("PLAN.csv", plan_file), ("--scenario", scenario_file)]
     )
     resolved = read_scenario(scenario_file)
-    try:
-        plan = Plan.from_csv(plan_file, resolved)
-    except PlanError as error:
-        raise click.ClickException(str(error)) from None
+    plan = read_plan(plan_file, resolved)
     try:
         result = evaluate(resolved, plan, scheme)
     except PlanError as error:
@@ -742,14 +756,7 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
               help="DDPG episodes on fresh random layouts (default: FINE_TUNING's).")  # fmt: skip
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
-@click.option(
-    "--num-envs",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Environments stepped side by side, one update per step of all (needs the safety "
-    "layer; 1 is the paper's loop).",
-)
+@NUM_ENVS_OPTION
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
               help="Torch CPU threads (the log is reproducible per thread count).")  # fmt: skip
@@ -822,14 +829,7 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, num_e
     help="Under the layer, credit each slot with the local cost it saves (potential-based "
     "reward shaping; default: DDPGConfig's).",
 )
-@click.option(
-    "--num-envs",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Environments stepped side by side, one update per step of all (needs the safety "
-    "layer; 1 is the paper's loop).",
-)
+@NUM_ENVS_OPTION
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option(
     "--threads",
@@ -990,8 +990,9 @@ def bound_command(
     resolved = read_scenario(scenario_file)
     judged = None
     if plan_file is not None:
+        plan = read_plan(plan_file, resolved)
         try:
-            judged = evaluate(resolved, Plan.from_csv(plan_file, resolved), scheme)
+            judged = evaluate(resolved, plan, scheme)
         except PlanError as error:
             raise click.ClickException(f"{plan_file}: {error}") from None
     try:
@@ -1119,12 +1120,7 @@ def optimize_command(
         [("--start", start_file), ("--scenario", scenario_file)],
     )
     resolved = read_scenario(scenario_file)
-    start = None
-    if start_file is not None:
-        try:
-            start = Plan.from_csv(start_file, resolved)
-        except PlanError as error:
-            raise click.ClickException(str(error)) from None
+    start = None if start_file is None else read_plan(start_file, resolved)
     limits = {} if max_iter is None else {"max_iter": max_iter}
     if starts is not None:
         limits["starts"] = starts

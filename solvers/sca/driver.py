@@ -192,11 +192,14 @@ def optimize(
     return optimize_once(scenario, scheme, settings, start=start)
 
 
-def optimize_once(scenario, scheme: str, settings: SCASettings, *, start: Plan | None = None):
-    """`optimize` from one start: the caller's plan, or the heuristics' best if None."""
+def optimize_once(
+    scenario, scheme: str, settings: SCASettings, *, start: Plan | None = None, serial_order=None
+):
+    """`optimize` from one start: the caller's plan, or the heuristics' best if None (the serial
+    start following `serial_order` where given, the lower bound's order otherwise)."""
     started = time.perf_counter()
     context = Context.build(scenario, scheme, settings)
-    start = starting_plan(context) if start is None else given_start(context, start)
+    start = starting_plan(context, serial_order) if start is None else given_start(context, start)
     start_s = time.perf_counter() - started
     run = _Run(context, make_iterate(context, start.plan))
     run.record(

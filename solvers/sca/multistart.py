@@ -37,26 +37,29 @@ def start_plans(
     start as None (`optimize_once` picks it), then serial plans of the bound's ranked orders up
     to `starts` in all (an order whose serial plan is infeasible is passed over, and so is the
     bound's own order where the heuristics already count its serial plan), then the caller's
-    plan."""
+    plan; and the bound's completion order (None with one start), which the heuristics' serial
+    start follows rather than computing the bound again."""
     chosen: list[tuple[str, Plan | None]] = [(HEURISTICS, None)]
+    order = None
     if starts > 1:
-        ranked = lower_bound(scenario, scheme).ranked_orders
+        bound = lower_bound(scenario, scheme)
+        order, ranked = bound.order, bound.ranked_orders
         if serial_start and scheme == "noma":
             ranked = ranked[1:]  # already among the heuristics' starts
-        for order in ranked:
+        for ranked_order in ranked:
             if len(chosen) >= starts:
                 break
             try:
-                plan = serial_plan(scenario, order, scheme)
+                plan = serial_plan(scenario, ranked_order, scheme)
             except InfeasiblePlanError:
                 continue
-            chosen.append((f"serial {tuple(order)}", plan))
+            chosen.append((f"serial {tuple(ranked_order)}", plan))
     if given is not None:
         chosen.append(("given plan", given))
-    return chosen
+    return chosen, order
 
 
-def _solve(scenario, scheme: str, settings: SCASettings, name: str, plan):
+def _solve(scenario, scheme: str, settings: SCASettings, name: str, plan, serial_order):
     """One start's solve: (its result, seconds, None), or (None, seconds, why) where the
     heuristics find no feasible start. A given plan that is infeasible raises, as with one
     start."""
@@ -65,7 +68,7 @@ def _solve(scenario, scheme: str, settings: SCASettings, name: str, plan):
     single = dataclasses.replace(settings, starts=1)
     started = time.perf_counter()
     try:
-        result = optimize_once(scenario, scheme, single, start=plan)
+        result = optimize_once(scenario, scheme, single, start=plan, serial_order=serial_order)
     except NoFeasiblePlanError as error:
         if plan is not None:
             raise
@@ -85,10 +88,10 @@ def optimize_from_starts(
         If no start is feasible (the heuristics' message).
     """
     began = time.perf_counter()
-    candidates = start_plans(
+    candidates, order = start_plans(
         scenario, scheme, settings.starts, start, serial_start=settings.serial_start
     )
-    jobs = [(scenario, scheme, settings, name, plan) for name, plan in candidates]
+    jobs = [(scenario, scheme, settings, name, plan, order) for name, plan in candidates]
     if workers > 1 and len(jobs) > 1:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context) as pool:

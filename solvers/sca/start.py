@@ -122,9 +122,10 @@ def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
     )
 
 
-def starting_plan(context) -> StartingPlan:
-    """The better feasible plan of the two heuristics, hovering or, if neither is feasible so,
-    loitering; NoFeasiblePlanError if none is."""
+def starting_plan(context, serial_order=None) -> StartingPlan:
+    """The cheapest feasible plan of the heuristics (module docstring), hovering or, if none is
+    feasible so, loitering; NoFeasiblePlanError if none is. `serial_order`: the bound's
+    completion order where the caller already has it (None: the serial start computes it)."""
     s, scheme = context.scenario, context.scheme
     check_secrecy_reachable(s, context.layout, scheme)
     candidates = []
@@ -146,7 +147,7 @@ def starting_plan(context) -> StartingPlan:
                 continue
             candidates.append(StartingPlan(name, plan, evaluate(s, plan, scheme)))
         if not loiter and scheme == "noma" and context.settings.serial_start:
-            serial = serial_start(s, scheme)
+            serial = serial_start(s, scheme, serial_order)
             if serial is not None:
                 candidates.append(serial)
         feasible = [c for c in candidates if c.evaluation.feasible]
