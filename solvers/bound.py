@@ -66,6 +66,13 @@ The argument
      heuristic: any lambda is valid) and is then certified on the fine grid.
 (A8) **Whole slots.** Delay counts whole slots a user starts with data (MODEL.md rule 5), so
      each makespan is rounded up to an integer number of slots.
+(A8') **Bit count.** Every user receives L' while it is active: each active user-slot computes
+     at most l = delta F_max / C_k locally, and the UAV credits at most C bits a slot
+     (F_S^max delta / C_S, and no more than the best cell's delivery to all users, A4) in at
+     most min(M, T) slots (A5; T = max_k n_k <= sum_k n_k). So K L' <= l sum_k n_k +
+     C min(M, sum_k n_k), which bounds sum_k n_k =: S from below (`count_slots`); the delay
+     part is the larger of this and A7's, the value the larger of alpha S and A9's. It binds
+     for tasks so large that most bits are computed locally.
 (A9) **Energy.** A user can save energy by computing slowly and sending at low power, so
      energy alone has no useful lower bound; it is priced against delay instead. In units of
      K U_c, alpha = w_2 c_T delta per user-slot and beta = w_1 c_E per joule, A7 becomes
@@ -126,6 +133,7 @@ __all__ = [
     "Bound",
     "cell_gain_ceiling",
     "certified_gap",
+    "count_slots",
     "least_propulsion_power_w",
     "lower_bound",
     "vertex_sum_ceiling_bits",
@@ -232,6 +240,8 @@ ARGUMENTS = {
         "A7 completion order: chain of prefix makespans; Lagrangian bound per order, "
         "least over all orders",
         "A8 whole slots: makespans rounded up",
+        "A8' bit count: K L' <= local bits per active user-slot x sum_k n_k + the UAV's "
+        "bits per slot x min(endurance, sum_k n_k)",
     ),
     "energy": (
         "A9 energy priced against delay: weights scaled while each slot's value net of its "
@@ -248,7 +258,7 @@ RELAXED_ARGUMENTS = {
         ARGUMENTS["delay"][5],
         "R chain over set sizes: the i-th completion no earlier than the least makespan of "
         "any i users (unweighted, weighted, and the i-th least makespan alone)",
-        ARGUMENTS["delay"][8],
+        *ARGUMENTS["delay"][8:10],
     ),
 }
 
@@ -481,12 +491,16 @@ def lower_bound(
     insecure = _eve(s, scheme).insecure
     if not exact:
         relaxed = relaxed_chain_slots(s, scheme, cell_m, layer_m, serving_max, need_bits)
-        delay_part = alpha * relaxed.slots / k
+        slots = max(
+            relaxed.slots,
+            count_slots(k, need_bits, _local_bits_per_slot(s), _cpu_cap_bits(s), serving_max),
+        )
+        delay_part = alpha * slots / k
         return Bound(
             value=delay_part,
             delay_part=delay_part,
             energy_part=0.0,
-            delay_s=s.slot_s * relaxed.slots,
+            delay_s=s.slot_s * slots,
             user_delay_s=relaxed.user_slots * s.slot_s,
             scheme=scheme,
             arguments=dict(RELAXED_ARGUMENTS),
@@ -517,6 +531,10 @@ def lower_bound(
         )
         total, delay_only = max(total, alpha * chain_slots), max(delay_only, alpha * chain_slots)
         method = "orders"
+    # A8': the bits counted, the UAV's per slot no more than the best cell delivers to everyone.
+    uav_bits = min(_cpu_cap_bits(s), float(fine.subset_bits[:, -1].max(initial=0.0)))
+    counted = alpha * count_slots(k, need_bits, fine.local_bits, uav_bits, serving_max)
+    total, delay_only = max(total, counted), max(delay_only, counted)
     delay_s = s.slot_s * (delay_only / alpha if alpha > 0.0 else chain_slots)
     delay_part = delay_only / k
     energy_part = max(total - delay_only, 0.0) / k
@@ -858,6 +876,22 @@ def _local_bits_per_slot(s) -> float:
     return float(
         local_bits(s.max_user_cpu_hz * (1.0 + RELAXED_RTOL), s.slot_s, s.user_cycles_per_bit)
     )
+
+
+def count_slots(num_users, need_bits, local_bits_per_slot, uav_bits_per_slot, serving_max):
+    """Step A8': the least S = sum_k n_k (whole user-slots of delay) with
+    K L' <= l S + C min(M, S), l the local bits of an active user-slot, C the UAV's bits a slot,
+    M the serving slots at most (inf: no endurance limit)."""
+    total = num_users * need_bits * (1.0 - CEILING_RTOL)
+    if total <= 0.0:
+        return 0
+    per_slot_both = local_bits_per_slot + uav_bits_per_slot
+    both = math.ceil(total / per_slot_both) if per_slot_both > 0.0 else math.inf
+    if both <= serving_max:
+        return both
+    if local_bits_per_slot <= 0.0:
+        return math.inf
+    return max(math.ceil((total - uav_bits_per_slot * serving_max) / local_bits_per_slot), 0)
 
 
 def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from model.channel import ground_to_air_gain
-from model.computing import local_bits
+from model.computing import FINISHED_BELOW_BITS, local_bits
 from model.evaluate import evaluate
 from model.plan import Plan, PlanError
 from model.propulsion import propulsion_power_w
@@ -35,6 +35,7 @@ from solvers.baselines import (
 from solvers.bound import (
     EXACT_MAX_USERS,
     cell_gain_ceiling,
+    count_slots,
     least_propulsion_power_w,
     lower_bound,
     vertex_sum_ceiling_bits,
@@ -211,6 +212,35 @@ def test_min_secrecy_rate_rules_users_out_of_cells(scenario):
         scenario, min_secrecy_rate_bps=4.0 * scenario.min_secrecy_rate_bps
     )
     assert lower_bound(stricter, "noma").value >= lower_bound(scenario, "noma").value
+
+
+def test_count_slots_by_hand():
+    """Step A8': K L' <= l S + C min(M, S). 2 users of 100 bits, 10 local bits a user-slot,
+    the UAV 40 a slot: with no endurance limit S >= 200 / 50 = 4; with M = 2 serving slots,
+    S >= (200 - 80) / 10 = 12; nothing left, S = 0."""
+    assert count_slots(2, 100.0, 10.0, 40.0, math.inf) == 4
+    assert count_slots(2, 100.0, 10.0, 40.0, 2) == 12
+    assert count_slots(2, 100.0, 10.0, 40.0, 4) == 4  # 4 slots: within the endurance
+    assert count_slots(2, 0.0, 10.0, 40.0, 2) == 0
+    assert count_slots(2, 100.0, 0.0, 40.0, 2) == math.inf  # no local computing, too few slots
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_a_huge_task_is_bounded_by_the_bits_counted(scheme):
+    """At L = 1e9 bit most bits must be computed locally: A8' lifts the bound above what A7's
+    chain gave (1472.6 in NOMA, 3471.4 in TDMA on the paper layout) and it stays below the
+    all-local plan, the only feasible one of the heuristics there."""
+    huge = dataclasses.replace(Scenario(), task_bits=1e9)
+    bound = lower_bound(huge, scheme)
+    counted = count_slots(
+        huge.num_users, huge.task_bits - FINISHED_BELOW_BITS,
+        local_bits(huge.max_user_cpu_hz, huge.slot_s, huge.user_cycles_per_bit),
+        huge.max_uav_cpu_hz * huge.slot_s / huge.uav_cycles_per_bit, bound.serving_slots_max,
+    )  # fmt: skip
+    alpha = huge.delay_weight * huge.delay_unit_cost * huge.slot_s
+    assert bound.value >= alpha * counted / huge.num_users * (1.0 - 1e-6)
+    assert bound.value > {"noma": 1472.6, "tdma": 3471.4}[scheme] * 1.04
+    assert bound.value <= evaluate(huge, local_plan(huge)).cost
 
 
 # --- (b) a single user beside the UAV's start, by hand -----------------------------------------
