@@ -62,8 +62,10 @@ The argument
      is >= 0 once the whole box is reachable, each term is bounded below by the least over the
      sets that can be active in slot m (A_i only from slot T(P_i) on). The order is unknown:
      the bound is the least over all K! orders (or the chain bound alone, where K! exceeds
-     `max_orders`). Each order's lambda comes from a cutting-plane LP on a coarse grid (a
-     heuristic: any lambda is valid) and is then certified on the fine grid.
+     `max_orders`); past `MAX_EXAMINED_ORDERS` orders examined by increasing chain sum, the
+     rest are bounded by the next chain sum. Each order's lambda comes from a cutting-plane
+     LP on a coarse grid (a heuristic: any lambda is valid) and is then certified on the fine
+     grid.
 (A8) **Whole slots.** Delay counts whole slots a user starts with data (MODEL.md rule 5), so
      each makespan is rounded up to an integer number of slots.
 (A8') **Bit count.** Every user receives L' while it is active: each active user-slot computes
@@ -153,8 +155,8 @@ DEFAULT_LAYER_M = 2.5
 COARSE_FACTOR = 2.0
 # A grid holds at most this many (cell, subset) values; beyond it cells are made coarser.
 MAX_TABLE_ENTRIES = 3_000_000
-# Orders enumerated at most (K! for K users); beyond, the chain bound alone is used.
-DEFAULT_MAX_ORDERS = 120
+# Orders enumerated at most (K! for K users: K <= 8); beyond, the chain bound alone is used.
+DEFAULT_MAX_ORDERS = 40_320
 # Intervals of speed in the certified minimum of the propulsion power.
 SPEED_INTERVALS = 4000
 # Cutting planes: rounds at most, cuts added per set and round, violation accepted.
@@ -1123,7 +1125,7 @@ def transmit_profit(tables: _Tables, value_per_bit, energy_cost_per_j, members, 
     b = tables.eve_sinr_per_w[members]
     v = np.asarray(value_per_bit, dtype=float)
     bandwidth, slot, share = tables.scenario.bandwidth_hz, tables.scenario.slot_s, tables.share
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         kappa = energy_cost_per_j * math.log(2.0) / (v * bandwidth)
         excess = a - b - kappa
         root = (
@@ -1152,7 +1154,7 @@ def local_profit(tables: _Tables, value_per_bit, energy_cost_per_j):
     s = tables.scenario
     top = s.max_user_cpu_hz * (1.0 + RELAXED_RTOL)
     rate = energy_cost_per_j * s.user_capacitance * s.user_cycles_per_bit
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         cpu = np.where(rate > 0.0, np.sqrt(np.maximum(v, 0.0) / (3.0 * rate)), top)
     cpu = np.minimum(np.nan_to_num(cpu, nan=top, posinf=top), top)
     profit = v * local_bits(cpu, s.slot_s, s.user_cycles_per_bit) - energy_cost_per_j * (
@@ -1211,7 +1213,9 @@ def _sum_rate_profit(tables: _Tables, weights, order, prefix_bits, cells, energy
     steps = sorted_w - np.append(sorted_w[1:], 0.0)
     ends = prefix_bits  # (m, n) b_j, nondecreasing in j
     starts = np.concatenate([np.zeros((ends.shape[0], 1)), ends[:, :-1]], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # A tiny energy price makes the ratio overflow to inf: its stationary point is then the
+    # piece's end (below).
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ratio = (
             sorted_w[None, :]
             * a_max[:, None]
@@ -1254,7 +1258,7 @@ def _secrecy_sum_profit(tables: _Tables, weights, order, prefix_bits, cells, ene
     ends = prefix_bits
     starts = np.concatenate([np.zeros((ends.shape[0], 1)), ends[:, :-1]], axis=1)
     at_starts = np.minimum(ends[:, None, :], starts[:, :, None]) @ steps  # (m, n) V(b_(j-1))
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         kappa = math.log(2.0) * (energy_cost_per_j / (sorted_w[None, :] * s.bandwidth_hz) + slope_e)
         power_w = np.maximum(1.0 / kappa - 1.0 / a_max, 0.0)
     power_w = np.where(np.isfinite(power_w), power_w, 0.0)
@@ -1344,6 +1348,9 @@ ENERGY_SCALE_MAX = 4.0
 ENERGY_SCALE_STEPS = 6
 # Orders whose energy-priced bound is computed at most; the others keep their delay-only one.
 MAX_PRICED_ORDERS = 12
+# Orders given their Lagrangian bound at most (A7): K <= 6 never reaches it (at most 221 of 720
+# on the layouts measured); beyond, the rest keep their chain sums, and the bound stays valid.
+MAX_EXAMINED_ORDERS = 400
 
 
 def _energy_scale(tables: _Tables, weights, suffixes, alpha, beta) -> float:
@@ -1402,6 +1409,9 @@ def _least_over_orders(fine, coarse, need_bits, makespans, costs):
     pending: list = []  # heap of (delay-only bound, serial, order, priced)
     best, delay_best, best_order, examined, priced_left = math.inf, math.inf, orders[0], 0, 0
     priced_left = MAX_PRICED_ORDERS
+    # Past MAX_EXAMINED_ORDERS no order is examined: those left are bounded by their chain sums,
+    # the least of which is the next one's.
+    unexamined = math.inf
     pool: dict = {}
     while True:
         while (
@@ -1409,6 +1419,9 @@ def _least_over_orders(fine, coarse, need_bits, makespans, costs):
             and chain_sums[upcoming] < best
             and (not pending or chain_sums[upcoming] < pending[0][0])
         ):
+            if examined >= MAX_EXAMINED_ORDERS:
+                unexamined = chain_sums[upcoming]
+                break
             delay_only, priced = _order_bound(
                 fine, coarse, orders[upcoming], need_bits, makespans, pool, costs
             )
@@ -1416,8 +1429,9 @@ def _least_over_orders(fine, coarse, need_bits, makespans, costs):
             delay_best = min(delay_best, delay_only)
             heapq.heappush(pending, (delay_only, examined, orders[upcoming], priced))
             upcoming = next(visit, None)
-        if not pending or pending[0][0] >= best:
-            return best, delay_best, best_order, examined
+        least = min(best, unexamined)
+        if not pending or pending[0][0] >= least:
+            return least, min(delay_best, unexamined), best_order, examined
         delay_only, _, order, priced = heapq.heappop(pending)
         # Past the budget an order keeps its delay-only bound, which is valid too.
         value = priced() if priced_left > 0 else delay_only
