@@ -157,6 +157,9 @@ COARSE_FACTOR = 2.0
 MAX_TABLE_ENTRIES = 3_000_000
 # Orders enumerated at most (K! for K users: K <= 8); beyond, the chain bound alone is used.
 DEFAULT_MAX_ORDERS = 40_320
+# Orders given their Lagrangian bound at most (A7): K <= 6 never reaches it (at most 221 of 720
+# on the layouts measured); beyond, the rest keep their chain sums, and the bound stays valid.
+MAX_EXAMINED_ORDERS = 400
 # Intervals of speed in the certified minimum of the propulsion power.
 SPEED_INTERVALS = 4000
 # Cutting planes: rounds at most, cuts added per set and round, violation accepted.
@@ -430,6 +433,7 @@ def lower_bound(
     cell_m: float = DEFAULT_CELL_M,
     layer_m: float = DEFAULT_LAYER_M,
     max_orders: int = DEFAULT_MAX_ORDERS,
+    max_examined: int = MAX_EXAMINED_ORDERS,
     method: str = "auto",
 ) -> Bound:
     """A lower bound on the cost U_c of every feasible plan (see the module docstring).
@@ -447,6 +451,9 @@ def lower_bound(
     max_orders : int
         Enumerate the K! completion orders (step A7) when there are at most this many;
         otherwise use the chain bound alone (exact method only).
+    max_examined : int
+        Orders given their own Lagrangian bound at most, by increasing chain sum; the rest are
+        bounded by the next one's chain sum (any value >= 0 gives a valid bound).
     method : {"auto", "exact", "relaxed"}
         "exact": the argument over every set of users (A4-A9), exponential in K and so
         refused beyond `EXACT_MAX_USERS` users; "relaxed": the bound over set sizes instead of
@@ -470,6 +477,10 @@ def lower_bound(
             raise ValueError(f"{name} = {value!r} is not allowed; allowed: a number > 0 [m]")
     if method not in METHODS:
         raise ValueError(f"method = {method!r} is not allowed; allowed: {', '.join(METHODS)}")
+    if not (isinstance(max_examined, int) and max_examined >= 0):
+        raise ValueError(
+            f"max_examined = {max_examined!r} is not allowed; allowed: an integer >= 0"
+        )
     s = scenario
     k = s.num_users
     if method == "exact" and k > EXACT_MAX_USERS:
@@ -529,7 +540,7 @@ def lower_bound(
     total = delay_only = alpha * chain_slots
     if math.factorial(k) <= max_orders and alpha > 0.0:
         total, delay_only, order, examined = _least_over_orders(
-            fine, coarse, need_bits, makespans, (alpha, beta)
+            fine, coarse, need_bits, makespans, (alpha, beta), max_examined
         )
         total, delay_only = max(total, alpha * chain_slots), max(delay_only, alpha * chain_slots)
         method = "orders"
@@ -1348,9 +1359,6 @@ ENERGY_SCALE_MAX = 4.0
 ENERGY_SCALE_STEPS = 6
 # Orders whose energy-priced bound is computed at most; the others keep their delay-only one.
 MAX_PRICED_ORDERS = 12
-# Orders given their Lagrangian bound at most (A7): K <= 6 never reaches it (at most 221 of 720
-# on the layouts measured); beyond, the rest keep their chain sums, and the bound stays valid.
-MAX_EXAMINED_ORDERS = 400
 
 
 def _energy_scale(tables: _Tables, weights, suffixes, alpha, beta) -> float:
@@ -1388,7 +1396,7 @@ def _energy_scale(tables: _Tables, weights, suffixes, alpha, beta) -> float:
     return low
 
 
-def _least_over_orders(fine, coarse, need_bits, makespans, costs):
+def _least_over_orders(fine, coarse, need_bits, makespans, costs, max_examined):
     """min over every completion order of `_order_bound`, with and without energy.
 
     Orders are visited by increasing chain sum; the energy-priced bound, which costs more, is
@@ -1409,7 +1417,7 @@ def _least_over_orders(fine, coarse, need_bits, makespans, costs):
     pending: list = []  # heap of (delay-only bound, serial, order, priced)
     best, delay_best, best_order, examined, priced_left = math.inf, math.inf, orders[0], 0, 0
     priced_left = MAX_PRICED_ORDERS
-    # Past MAX_EXAMINED_ORDERS no order is examined: those left are bounded by their chain sums,
+    # Past `max_examined` no order is examined: those left are bounded by their chain sums,
     # the least of which is the next one's.
     unexamined = math.inf
     pool: dict = {}
@@ -1419,7 +1427,7 @@ def _least_over_orders(fine, coarse, need_bits, makespans, costs):
             and chain_sums[upcoming] < best
             and (not pending or chain_sums[upcoming] < pending[0][0])
         ):
-            if examined >= MAX_EXAMINED_ORDERS:
+            if examined >= max_examined:
                 unexamined = chain_sums[upcoming]
                 break
             delay_only, priced = _order_bound(

@@ -148,10 +148,11 @@ scenarios = st.builds(
     database=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
-@given(scenario=scenarios)
-def test_bound_below_every_feasible_plan(scenario):
+@given(scenario=scenarios, max_examined=st.sampled_from([0, 3, 30, 400]))
+def test_bound_below_every_feasible_plan(scenario, max_examined):
     """Property: finite, >= 0 and <= the cost of every feasible plan (heuristics, perturbed),
-    for the exact bound (K <= 8 here) and the relaxed one alike.
+    for the exact bound (K <= 8 here) and the relaxed one alike, however many orders get their
+    own bound before the rest are bounded by their chain sums (`max_examined`).
 
     A coarser grid than the default keeps the test fast; every grid gives a valid bound.
     """
@@ -159,7 +160,10 @@ def test_bound_below_every_feasible_plan(scenario):
     for scheme in SCHEMES:
         costs = feasible_costs(scenario, scheme, rng)
         for method in ("exact", "relaxed"):
-            bound = lower_bound(scenario, scheme, cell_m=10.0, layer_m=5.0, method=method)
+            bound = lower_bound(
+                scenario, scheme, cell_m=10.0, layer_m=5.0, method=method,
+                max_examined=max_examined,
+            )  # fmt: skip
             assert bound.method in (("orders", "chain") if method == "exact" else ("relaxed",))
             assert_below(bound, costs)
 
@@ -466,6 +470,22 @@ def test_a_user_the_eavesdropper_can_sit_on_has_no_secure_rate(scheme):
 
 
 # --- (c) bad input -----------------------------------------------------------------------------
+def test_fewer_orders_examined_give_a_lower_valid_bound():
+    """Random layout 0, K = 6, TDMA: every order examined gives the most; stopping after a few
+    (the rest bounded by the next chain sum) gives less, never more, and never below the chain
+    bound; a negative budget is refused naming it."""
+    six = with_random_users(Scenario(), 0, num_users=6)
+    kwargs = {"cell_m": 10.0, "layer_m": 5.0}
+    full = lower_bound(six, "tdma", **kwargs)
+    few = lower_bound(six, "tdma", max_examined=5, **kwargs)
+    none = lower_bound(six, "tdma", max_examined=0, **kwargs)
+    assert full.details["orders_examined"] > 5 and few.details["orders_examined"] == 5
+    assert none.value <= few.value < full.value
+    assert none.delay_s >= none.chain_delay_s
+    with pytest.raises(ValueError, match="max_examined = -1 is not allowed"):
+        lower_bound(six, "tdma", max_examined=-1, **kwargs)
+
+
 def test_unknown_scheme_is_refused(scenario):
     with pytest.raises(ValueError, match=r"scheme = 'fdma' is not allowed; allowed: noma, tdma"):
         lower_bound(scenario, "fdma")
