@@ -380,7 +380,7 @@ def least_propulsion_power_w(scenario, intervals: int = SPEED_INTERVALS) -> floa
     return float(max(low.min(), 0.0))
 
 
-def weighted_capacity(subset_bits, weights, members):
+def weighted_capacity(set_bits, weights, members):
     """Largest weighted delivery sum_k w_k x_k over a slot's polytope, for every cell (step A4).
 
     With the users of `members` sorted by decreasing weight and T_j the first j of them, any
@@ -389,8 +389,9 @@ def weighted_capacity(subset_bits, weights, members):
 
     Parameters
     ----------
-    subset_bits : numpy.ndarray
-        (M, 2^K) f(T) of every cell and set. [bit]
+    set_bits : numpy.ndarray
+        (2^K, M) f(T) of every set and cell, a set's row contiguous (gathering the prefixes'
+        rows is several times faster than gathering columns of the cells' rows). [bit]
     weights : numpy.ndarray
         (K,) weights w >= 0 (only those of `members` count).
     members : sequence of int
@@ -407,8 +408,8 @@ def weighted_capacity(subset_bits, weights, members):
     prefixes = np.cumsum(1 << order)
     sorted_w = weights[order]
     steps = sorted_w - np.append(sorted_w[1:], 0.0)
-    prefix_bits = subset_bits[:, prefixes]
-    return prefix_bits @ steps, order, prefix_bits
+    prefix_bits = set_bits[prefixes]
+    return steps @ prefix_bits, order, prefix_bits.T
 
 
 # --- the bound ----------------------------------------------------------------------------------
@@ -545,7 +546,7 @@ def lower_bound(
         total, delay_only = max(total, alpha * chain_slots), max(delay_only, alpha * chain_slots)
         method = "orders"
     # A8': the bits counted, the UAV's per slot no more than the best cell delivers to everyone.
-    uav_bits = min(_cpu_cap_bits(s), float(fine.subset_bits[:, -1].max(initial=0.0)))
+    uav_bits = min(_cpu_cap_bits(s), float(fine.set_bits[-1].max(initial=0.0)))
     counted = alpha * count_slots(k, need_bits, fine.local_bits, uav_bits, serving_max)
     total, delay_only = max(total, counted), max(delay_only, counted)
     delay_s = s.slot_s * (delay_only / alpha if alpha > 0.0 else chain_slots)
@@ -741,7 +742,7 @@ class _Tables:
     """What a grid says about every slot: for each kept cell, the slot from which it is
     reachable and f(T) for every set T (steps A1-A5); cells sorted by that slot."""
 
-    subset_bits: np.ndarray  # (M, 2^K) f(T), bits per slot, the UAV's CPU cap included
+    set_bits: np.ndarray  # (2^K, M) f(T), bits per slot, the UAV's CPU cap included
     user_bits: np.ndarray  # (M, K) each user's secrecy ceiling alone, bits per slot
     reach_slot: np.ndarray  # (M,) first slot the cell can be occupied, sorted
     reachable_upto: np.ndarray  # (R,) cells reachable by slot m: reachable_upto[m] of them
@@ -929,7 +930,7 @@ def _capacity_tables(s, scheme, cell_m, layer_m, serving_max) -> _Tables:
     full_slot = int(reach_kept[-1]) if reach_kept.size else 0
     upto = np.searchsorted(reach_kept, np.arange(full_slot), side="right")
     return _Tables(
-        subset_bits=subset_bits[order],
+        set_bits=np.ascontiguousarray(subset_bits[order].T),
         user_bits=user_bits[order],
         reach_slot=reach_kept,
         reachable_upto=upto,
@@ -963,7 +964,7 @@ def _subset_max(values, k: int):
 
 def _slot_capacity(tables: _Tables, weights, members):
     """h_m(w) of step A6 for the ramp slots m < full_slot, and from full_slot on (serving)."""
-    capacity, _, _ = weighted_capacity(tables.subset_bits, weights, members)
+    capacity, _, _ = weighted_capacity(tables.set_bits, weights, members)
     local = tables.local_bits * float(weights[list(members)].sum())
     if capacity.size == 0:
         return np.zeros(0), local
@@ -1040,10 +1041,10 @@ def _cutting_plane_weights(coarse: _Tables, members, budget_of, pool=None):
         weights[members] = np.maximum(result.x, 0.0)
         added = False
         for group in sets:
-            capacity, order, prefix_bits = weighted_capacity(coarse.subset_bits, weights, group)
+            capacity, order, prefix_bits = weighted_capacity(coarse.set_bits, weights, group)
             capacity = capacity + coarse.local_bits * float(weights[list(group)].sum())
             limit = budget_of[group] * (1.0 + CUT_TOLERANCE)
-            worst = np.argsort(capacity)[-CUTS_PER_ROUND:]
+            worst = _largest(capacity, CUTS_PER_ROUND)
             for cell in worst[capacity[worst] > limit]:
                 row = np.zeros(k)
                 row[order] = np.diff(np.append(0.0, prefix_bits[cell])) + coarse.local_bits
@@ -1054,6 +1055,16 @@ def _cutting_plane_weights(coarse: _Tables, members, budget_of, pool=None):
         if not added:
             break
     return weights
+
+
+def _largest(values, count: int):
+    """Indices of the `count` largest of `values`, in increasing order of value: the tail of a
+    full argsort without sorting the whole grid (the cutting planes take a few cells of
+    thousands, each round)."""
+    if values.size <= count:
+        return np.argsort(values, kind="stable")
+    top = np.argpartition(values, values.size - count)[-count:]
+    return top[np.argsort(values[top], kind="stable")]
 
 
 def _chain_makespans(fine: _Tables, coarse: _Tables, need_bits: float) -> np.ndarray:
@@ -1197,7 +1208,7 @@ def _energy_capacity(
       one-dimensional concave maximisation, solved on each linear piece.
     """
     members = list(members)
-    h0, order, prefix_bits = weighted_capacity(tables.subset_bits[cells], weights, members)
+    h0, order, prefix_bits = weighted_capacity(tables.set_bits[:, cells], weights, members)
     offload = h0
     for theta in thetas if tables.share == 1.0 else (0.0,):
         profit = transmit_profit(
@@ -1366,7 +1377,7 @@ def _energy_scale(tables: _Tables, weights, suffixes, alpha, beta) -> float:
     cell, for every suffix set. Cells whose energy-blind value (an upper bound) already
     satisfies this are not evaluated."""
     blind = [
-        weighted_capacity(tables.subset_bits, weights, group)[0]
+        weighted_capacity(tables.set_bits, weights, group)[0]
         + tables.local_bits * float(weights[list(group)].sum())
         for group in suffixes
     ]
