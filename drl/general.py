@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drl.env import UavMecEnv
+from model.atomic import json_text
 from model.evaluate import Evaluation
 from model.plan import Plan
 from model.scenario import Scenario
@@ -365,8 +366,8 @@ def _validation_flights(agent, data, layouts) -> tuple[float, float, int]:
     return float(np.mean(ratios)), float(np.max(ratios)), feasible
 
 
-def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress: bool = True,
-          callback=None):  # fmt: skip
+def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, overwrite: bool = False,
+          progress: bool = True, callback=None):  # fmt: skip
     """Behaviour cloning of a dataset's expert actions (`studies.dataset.load_dataset`).
 
     The run directory is a DDPG run's: ``policy.pt`` (loadable by `drl.load_agent`, flown by
@@ -376,16 +377,38 @@ def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress:
     ``log.csv`` (one row per checkpoint) and ``config.json`` (both configurations and the
     dataset's checksum). The same seed, data and thread count give the same log (but for the
     times), and a resumed run continues as the uninterrupted run would. `callback` is called
-    with each log row after its checkpoint; returning False stops the run there.
+    with each log row after its checkpoint; returning False stops the run there. A new run
+    refuses a directory holding a checkpoint unless `overwrite` (``--force``: its checkpoint
+    and policies are removed first); a resumed one (`resume`) checks that its config.json and
+    scenario.toml still hold what it started with.
 
     Returns
     -------
     TrainedAgent
         The last actor.
+
+    Raises
+    ------
+    drl.runs.RunInUseError, drl.runs.RunDirectoryError
+        Another process trains in `out_dir` (it is held under `drl.runs.run_lock`), it is a
+        study directory, or on resume its config.json or scenario.toml no longer holds what
+        the run started with.
     """
+    from pathlib import Path
+
+    from drl.runs import _remove_stale_temporaries, run_lock
+
+    with run_lock(out_dir):
+        _remove_stale_temporaries(Path(out_dir))
+        return _clone(data, config, Path(out_dir), resume=resume, overwrite=overwrite,
+                      progress=progress, callback=callback)  # fmt: skip
+
+
+def _clone(data, config: CloneConfig, out, *, resume: bool, overwrite: bool, progress: bool,
+           callback):  # fmt: skip
+    """`clone` in its locked directory."""
     import json
     import time
-    from pathlib import Path
 
     import torch
 
@@ -396,14 +419,17 @@ def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress:
         CHECKPOINT_FILE,
         POLICY_FILE,
         CsvLog,
+        _naming,
+        _torch_save,
+        check_scenario_file,
+        check_settings_file,
         load_agent,
         read_saved,
         save_policy,
     )
-    from model.atomic import atomic_path, atomic_write_text
+    from model.atomic import atomic_write_text
     from model.scenario_file import save_scenario
 
-    out = Path(out_dir)
     scenario, scheme = data.scenario, data.scheme
     k = scenario.num_users
     acting = policy_config(hidden_sizes=config.hidden_sizes, seed=config.seed, actor=config.actor)
@@ -442,9 +468,11 @@ def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress:
     log = CsvLog(out / "log.csv", CLONE_LOG_COLUMNS, key="epoch")
     epoch, wall_s, best = 0, 0.0, math.inf
     if resume:
-        saved = torch.load(out / CHECKPOINT_FILE, weights_only=False)
-        if saved["settings"] != json.loads(json.dumps(settings)):
+        saved = _read_clone_checkpoint(out / CHECKPOINT_FILE)
+        check_settings_file(out / "config.json", saved["settings"], bare=())
+        if saved["settings"] != json.loads(json_text(settings)):
             raise ValueError(f"cannot resume {out}: it was cloned with other settings or data")
+        check_scenario_file(out / "scenario.toml", scenario)  # the dataset's, as at the start
         actor.load_state_dict(saved["actor"])
         optimizer.load_state_dict(saved["optimizer"])
         schedule.load_state_dict(saved["schedule"])
@@ -453,12 +481,19 @@ def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress:
         epoch, wall_s, best = saved["epoch"], saved["wall_time_s"], saved["best"]
         log.load(up_to_episode=epoch)
     else:
+        if overwrite:  # the checkpoint first: stopped here, the directory holds no run to resume
+            for name in (CHECKPOINT_FILE, POLICY_FILE, BEST_POLICY_FILE):
+                (out / name).unlink(missing_ok=True)
         if (out / CHECKPOINT_FILE).exists():
-            raise FileExistsError(f"{out} holds a run; resume it or choose another directory")
+            raise FileExistsError(
+                f"{out} holds a run; resume it (--resume, resume=True) or choose another directory"
+            )
         out.mkdir(parents=True, exist_ok=True)
         log._write()
-        save_scenario(scenario, out / "scenario.toml", overwrite=True)
-        atomic_write_text(out / "config.json", json.dumps(settings, indent=2) + "\n")
+        with _naming(out / "scenario.toml"):
+            save_scenario(scenario, out / "scenario.toml", overwrite=True)
+        with _naming(out / "config.json"):
+            atomic_write_text(out / "config.json", json_text(settings, indent=2))
 
     def held_out_loss() -> float:
         if not held.any():
@@ -493,7 +528,7 @@ def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress:
         if done % config.checkpoint_every and done != config.epochs:
             continue
         save_policy(out / POLICY_FILE, actor, scenario, scheme, acting, episodes=0)
-        agent = load_agent(out / POLICY_FILE)
+        agent = load_agent(out / POLICY_FILE, check_manifest=False)  # just written
         ratio, worst, feasible = _validation_flights(agent, data, validation)
         wall_s = time.perf_counter() - started
         log.append({
@@ -503,15 +538,13 @@ def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress:
         })  # fmt: skip
         if validation and ratio < best:
             best = ratio
-            with atomic_path(out / BEST_POLICY_FILE) as temporary:
-                torch.save(read_saved(out / POLICY_FILE, "cpu"), temporary)
+            _torch_save(read_saved(out / POLICY_FILE, "cpu"), out / BEST_POLICY_FILE)
         checkpoint = {
             "settings": settings, "actor": actor.state_dict(), "optimizer": optimizer.state_dict(),
             "schedule": schedule.state_dict(), "rng": rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(), "epoch": done, "wall_time_s": wall_s, "best": best,
         }  # fmt: skip
-        with atomic_path(out / CHECKPOINT_FILE) as temporary:
-            torch.save(checkpoint, temporary)
+        _torch_save(checkpoint, out / CHECKPOINT_FILE)
         if progress:
             print(
                 f"epoch {done}: loss {total / batches:.4g}, validation cost / SCA/BCD "
@@ -519,4 +552,31 @@ def clone(data, config: CloneConfig, out_dir, *, resume: bool = False, progress:
             )
         if callback is not None and callback(log.rows[-1]) is False:
             break
-    return load_agent(out / POLICY_FILE)
+    return load_agent(out / POLICY_FILE, check_manifest=False)
+
+
+_CLONE_ENTRIES = ("settings", "actor", "optimizer", "schedule", "rng", "torch_rng", "epoch",
+                  "wall_time_s", "best")  # fmt: skip
+
+
+def _read_clone_checkpoint(path):
+    """A clone's checkpoint.pt; FileNotFoundError or ValueError naming the file where there is
+    none to resume or it is not one."""
+    import torch
+
+    if not path.exists():
+        raise FileNotFoundError(f"{path.parent}: no {path.name} to resume from")
+    try:
+        saved = torch.load(path, weights_only=False)
+    except Exception:  # torch raises many kinds, in its own words, for a file not its own
+        raise ValueError(
+            f"{path} is not a clone's checkpoint: it cannot be read as one (truncated, corrupt "
+            "or another program's file); train again without --resume"
+        ) from None
+    missing = [] if not isinstance(saved, dict) else [n for n in _CLONE_ENTRIES if n not in saved]
+    if not isinstance(saved, dict) or missing:
+        raise ValueError(
+            f"{path} is not a clone's checkpoint"
+            + (f": it has no {', '.join(missing)} entry" if missing else "")
+        )
+    return saved

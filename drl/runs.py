@@ -14,14 +14,29 @@ to resume: networks, optimisers, replay buffer, random states, counters; replace
 every ``checkpoint_every`` episodes and at the end), ``policy.pt`` (the actor and what it was
 trained on, for rollouts) and ``greedy.csv`` (the greedy policy's episode at each checkpoint),
 both written with each checkpoint.
+
+One process at a time trains in a run directory: `train` holds ``train.lock`` there (an flock,
+holding its pid) and refuses a directory another process holds, and a study directory. A resumed
+run checks that ``config.json`` and ``scenario.toml`` still hold what the run started with (the
+checkpoint records both): a changed or unreadable file is refused, naming it and the field. A
+new run first checks that the directory's disk can hold a few checkpoints. Every file is written
+through `model.atomic`, so a write that fails leaves the file as it was, and its error names it.
+
+The policies shipped in the repository's ``runs/`` folder are listed with their sha256 in
+``runs/SHA256SUMS`` (``sha256sum`` format, paths relative to ``runs/``); `load_agent` refuses a
+shipped file whose content differs from the one listed (`check_shipped`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import errno
+import hashlib
 import json
 import math
+import os
 import shutil
 import time
 from collections import deque
@@ -39,30 +54,42 @@ from drl.ddpg import DDPGAgent, DDPGConfig, noise_scale
 from drl.env import OBSERVATIONS, UavMecEnv, action_size, observation_size
 from drl.networks import MLP, actor_action, make_actor
 from drl.vector_env import UavMecVectorEnv
-from model.atomic import atomic_path, atomic_write_text
+from model.atomic import atomic_path, atomic_write_text, json_text, remove_stale_temporaries
 from model.evaluate import VIOLATION_KINDS, Evaluation
 from model.plan import Plan
-from model.scenario import Scenario
-from model.scenario_file import save_scenario
+from model.processes import exclusive_lock
+from model.scenario import Scenario, ScenarioError
+from model.scenario_file import load_scenario, save_scenario
+from model.units import watt_to_dbm
 
 __all__ = [
     "BEST_POLICY_FILE",
     "CHECKPOINT_FILE",
     "GREEDY_LOG_COLUMNS",
     "GREEDY_LOG_FILE",
+    "LOCK_FILE",
     "LOG_COLUMNS",
     "LOG_FILE",
     "POLICY_FILE",
+    "RUN_FILES",
+    "SHIPPED_MANIFEST",
     "GreedyEpisode",
+    "RunDirectoryError",
+    "RunInUseError",
     "TrainedAgent",
     "TrainingDivergedError",
     "TrainingRun",
     "best_greedy_cost",
     "check_policy_fits",
+    "check_shipped",
+    "existing_run_files",
+    "file_sha256",
     "greedy_episode",
     "greedy_plan",
+    "is_study_dir",
     "load_agent",
     "read_saved",
+    "run_lock",
     "run_settings",
     "save_policy",
     "train",
@@ -73,7 +100,19 @@ POLICY_FILE = "policy.pt"
 BEST_POLICY_FILE = "best_policy.pt"
 LOG_FILE = "log.csv"
 GREEDY_LOG_FILE = "greedy.csv"
+CONFIG_FILE = "config.json"
+SCENARIO_FILE = "scenario.toml"
+LOCK_FILE = "train.lock"
+# What a run directory holds (`train`'s and `drl.general.clone`'s): a directory with any of
+# them holds a run.
+RUN_FILES = (
+    CONFIG_FILE, SCENARIO_FILE, LOG_FILE, GREEDY_LOG_FILE, CHECKPOINT_FILE, POLICY_FILE,
+    BEST_POLICY_FILE,
+)  # fmt: skip
 CHECKPOINT_FORMAT = 1
+# The repository's shipped runs (`ddpg-shipped` and `general` load them) and their manifest.
+SHIPPED_RUNS_DIR = Path(__file__).resolve().parent.parent / "runs"
+SHIPPED_MANIFEST = "SHA256SUMS"
 
 
 # --- training ---------------------------------------------------------------------------------
@@ -124,11 +163,18 @@ class CsvLog:
         self.rows: list[dict] = []
 
     def load(self, up_to_episode: int) -> None:
-        """Read the log of a resumed run, keeping the rows of episodes <= `up_to_episode`."""
+        """Read the log of a resumed run, keeping the rows of episodes <= `up_to_episode`;
+        RunDirectoryError naming the file if it is not such a log."""
         if self.path.exists():
-            with open(self.path, newline="", encoding="utf-8") as handle:
-                rows = list(csv.DictReader(handle))
-            self.rows = [row for row in rows if int(row[self.key]) <= up_to_episode]
+            try:
+                with open(self.path, newline="", encoding="utf-8") as handle:
+                    rows = list(csv.DictReader(handle))
+                self.rows = [row for row in rows if int(row[self.key]) <= up_to_episode]
+            except (UnicodeDecodeError, csv.Error, KeyError, TypeError, ValueError):
+                raise RunDirectoryError(
+                    f"{self.path} is not the run's log (a CSV whose column {self.key!r} counts "
+                    "the rows); restore it, or start a new run"
+                ) from None
         self._write()
 
     def append(self, row: dict) -> None:
@@ -136,13 +182,16 @@ class CsvLog:
         self._write()
 
     def _write(self) -> None:
-        with (
-            atomic_path(self.path) as temporary,
-            open(temporary, "w", newline="", encoding="utf-8") as handle,
-        ):
-            writer = csv.DictWriter(handle, fieldnames=self.columns)
-            writer.writeheader()
-            writer.writerows(self.rows)
+        try:
+            with (
+                atomic_path(self.path) as temporary,
+                open(temporary, "w", newline="", encoding="utf-8") as handle,
+            ):
+                writer = csv.DictWriter(handle, fieldnames=self.columns)
+                writer.writeheader()
+                writer.writerows(self.rows)
+        except OSError as error:  # a full disk's error names no file: name the log
+            raise _named(error, self.path) from None
 
 
 def _figures(evaluation: Evaluation, terminated: bool, steps: int) -> dict:
@@ -239,8 +288,8 @@ def run_settings(out_dir) -> tuple[Scenario, str, DDPGConfig]:
     path = Path(out_dir) / CHECKPOINT_FILE
     if not path.exists():
         raise FileNotFoundError(_nothing_to_resume(Path(out_dir)))
-    saved = read_saved(path, "cpu")
-    return Scenario(**saved["scenario"]), saved["scheme"], DDPGConfig.from_dict(saved["config"])
+    saved = read_saved(path, "cpu", entries=_CHECKPOINT_ENTRIES)
+    return _saved_scenario(saved, path), saved["scheme"], _saved_config(saved, path)
 
 
 def _nothing_to_resume(out: Path) -> str:
@@ -250,10 +299,316 @@ def _nothing_to_resume(out: Path) -> str:
         message += (
             f"; the run stopped before its first checkpoint ({LOG_FILE} holds its first "
             "episodes only), so there is nothing to resume: train again into the same "
-            "directory without --resume (resume=False), which starts the run over from "
-            "episode 0"
+            "directory without --resume and with --force (Python: resume=False), which starts "
+            "the run over from episode 0"
         )
     return message
+
+
+# --- the run directory: one writer, its files checked ----------------------------------------
+class RunInUseError(RuntimeError):
+    """Another process trains in the run directory (it holds ``train.lock``)."""
+
+
+class RunDirectoryError(ValueError):
+    """A directory `train` must not write a run into, or whose files no longer hold the run's
+    start (the CLI names its ``--out``)."""
+
+
+def is_study_dir(path) -> bool:
+    """Whether `path` is a study directory (``uavmec study ...``'s ``--out``): training there
+    would replace its config.json and scenario.toml (`studies.grid.is_study_dir`)."""
+    from studies.grid import is_study_dir as study_dir_test  # studies import drl, not the reverse
+
+    return study_dir_test(path)
+
+
+def existing_run_files(out_dir) -> list[str]:
+    """The names of `RUN_FILES` that `out_dir` holds (none for a missing directory)."""
+    out = Path(out_dir)
+    return [name for name in RUN_FILES if os.path.lexists(out / name)]
+
+
+@contextlib.contextmanager
+def run_lock(out_dir):
+    """Hold the run directory's lock (``train.lock``, holding this process's pid) while training.
+
+    As `studies.grid.study_lock` (both are `model.processes.exclusive_lock`): an ``flock`` on
+    the file, which the system drops when its holder ends however it ends, so a file left by a
+    killed holder is taken over (with a line on stderr). The file is removed on release, and so
+    is the directory if this call created it and nothing was written into it (a refused run
+    leaves nothing behind).
+
+    Raises
+    ------
+    RunDirectoryError
+        If `out_dir` is a study directory or not a directory.
+    RunInUseError
+        If another process holds the lock; the message names the directory and its pid.
+    """
+    out = Path(out_dir)
+    if os.path.exists(out) and not out.is_dir():
+        raise RunDirectoryError(f"{out} is not a directory")
+    if is_study_dir(out):
+        raise RunDirectoryError(
+            f"{out} is a study directory (it holds a study's cells/ or study.lock); training "
+            "would replace its config.json and scenario.toml: choose another --out (out_dir) "
+            "for the run"
+        )
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_FILE
+
+    def busy(who: str) -> RunInUseError:
+        return RunInUseError(
+            f"{out} is in use: another training runs there ({who}, lock {path}); wait for it "
+            "to finish, stop it, or choose another --out"
+        )
+
+    try:
+        with exclusive_lock(path, busy):
+            yield path
+    finally:
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only if empty: nothing of a run is ever removed here
+
+
+def _named(error: OSError, path: Path) -> OSError:
+    """`error` naming `path` (a full disk's ENOSPC from a write names no file)."""
+    if error.filename is not None or error.strerror is None:
+        return error
+    return type(error)(error.errno, error.strerror, str(path))
+
+
+@contextlib.contextmanager
+def _naming(path):
+    """An OSError while writing `path` names it (see `_named`)."""
+    try:
+        yield
+    except OSError as error:
+        raise _named(error, Path(path)) from None
+
+
+def _free_bytes(path: Path) -> int:
+    """The bytes free on the disk of `path` (or of its nearest existing folder)."""
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return shutil.disk_usage(path).free
+
+
+def _torch_save(saved: dict, path: Path) -> None:
+    """`torch.save` to `path` atomically; a failed write (torch says a full disk in a
+    RuntimeError of its own words) is an OSError naming `path`, the file left as it was."""
+    try:
+        with atomic_path(path) as temporary:
+            torch.save(saved, temporary)
+    except OSError as error:
+        raise _named(error, path) from None
+    except RuntimeError as error:
+        free = _free_bytes(path.parent)
+        reason = str(error).strip().splitlines()[-1] if str(error).strip() else "write failed"
+        raise OSError(
+            errno.ENOSPC if free < 1 << 20 else errno.EIO,
+            f"cannot be written ({reason}; {free} bytes free on its disk)",
+            str(path),
+        ) from None
+
+
+def _checkpoint_sizes(agent, buffer) -> tuple[int, int]:
+    """Estimated bytes of a checkpoint.pt with a full replay buffer, and of a policy.pt."""
+
+    def size(state) -> int:
+        return sum(t.numel() * t.element_size() for t in state.values() if torch.is_tensor(t))
+
+    networks = sum(size(net.state_dict()) for net in agent.networks().values())
+    actor = size(agent.actor.state_dict())
+    memory = ("observations", "actions", "rewards", "next_observations", "terminated")
+    replay = sum(getattr(buffer, name).numel() * 4 for name in memory)
+    # Adam keeps two moments per parameter; a few kB of pickled structure and random states.
+    return replay + 3 * networks + (1 << 16), actor + (1 << 14)
+
+
+def _check_disk_space(out: Path, agent, buffer) -> None:
+    """Refuse a run whose disk cannot hold a few checkpoints (each is written beside the last
+    before it replaces it), before any episode: a full disk found at the first checkpoint
+    costs the episodes before it."""
+    checkpoint, policy = _checkpoint_sizes(agent, buffer)
+    needed = 3 * (checkpoint + 2 * policy)  # checkpoint.pt, policy.pt, best_policy.pt, logs
+    free = _free_bytes(out)
+    if free < needed:
+        raise OSError(
+            errno.ENOSPC,
+            f"{free} bytes free on its disk, but a run needs about {needed} (a checkpoint is "
+            f"about {checkpoint} bytes and is written beside the last one); free some space or "
+            "choose another --out",
+            str(out),
+        )
+
+
+def _differences(found, started, prefix: str = "", bare=()) -> list[str]:
+    """What differs between a settings file's mapping and what the run started with, one
+    phrase per field (the keys of sections in `bare` named without their section's)."""
+    if not isinstance(found, dict) or not isinstance(started, dict):
+        if found == started:
+            return []
+        name = prefix.rstrip(".") or "the file"
+        return [f"{name} is {found!r} but the run started with {started!r}"]
+    phrases = []
+    for key in started:
+        name = f"{prefix}{key}"
+        if key not in found:
+            phrases.append(f"{name} is missing (the run started with {started[key]!r})")
+        elif isinstance(started[key], dict):
+            inner = "" if key in bare else f"{name}."
+            phrases += _differences(found[key], started[key], inner, bare)
+        elif found[key] != started[key]:
+            phrases.append(f"{name} is {found[key]!r} but the run started with {started[key]!r}")
+    phrases += [
+        f"{prefix}{key} = {found[key]!r} is not a setting the run started with"
+        for key in found
+        if key not in started
+    ]
+    return phrases
+
+
+def check_settings_file(path: Path, started: dict, bare=("config",)) -> None:
+    """Refuse a run's config.json that no longer holds what the run `started` with: a changed
+    field, or a file that is not JSON; a missing file is written again."""
+    if not os.path.lexists(path):
+        with _naming(path):
+            atomic_write_text(path, json_text(started, indent=2))
+        return
+    try:
+        found = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        where = (
+            f" at line {error.lineno} column {error.colno}"
+            if isinstance(error, json.JSONDecodeError)
+            else ""
+        )
+        raise RunDirectoryError(
+            f"{path}: not JSON{where} ({getattr(error, 'msg', error)}); it records what the "
+            "run started with and must not be edited: restore it, or start a new run"
+        ) from None
+    except OSError as error:
+        raise RunDirectoryError(f"{path}: cannot be read ({error.strerror})") from None
+    differences = _differences(found, json.loads(json_text(started)), bare=bare)
+    if differences:
+        raise RunDirectoryError(
+            f"{path}: " + "; ".join(differences) + ". The file records the run's start and is "
+            "not read back: restore it (a resumed run takes another episode count from "
+            "--episodes), or start a new run"
+        )
+
+
+def _scenario_file_value(field: dataclasses.Field, value):
+    """A scenario field's value as its file writes it (noise powers in dBm)."""
+    if field.metadata.get("file_unit") == "dBm":
+        return float(watt_to_dbm(value))
+    return value
+
+
+def check_scenario_file(path: Path, started: Scenario) -> None:
+    """Refuse a run's scenario.toml that no longer holds the scenario the run `started` with
+    (naming the keys that differ), or one that cannot be read; a missing one is written again."""
+    if not os.path.lexists(path):
+        with _naming(path):
+            save_scenario(started, path, overwrite=True)
+        return
+    try:
+        found = load_scenario(path)
+    except ScenarioError as error:
+        raise RunDirectoryError(
+            f"{error}; {path} records the scenario the run started with and must not be "
+            "edited: restore it, or start a new run"
+        ) from None
+    if found == started:
+        return
+    differences = []
+    for field in dataclasses.fields(Scenario):
+        now, then = getattr(found, field.name), getattr(started, field.name)
+        if now != then:
+            key = field.name
+            if field.metadata.get("file_unit") == "dBm":
+                key = key.removesuffix("_w") + "_dbm"
+            differences.append(
+                f"{key} is {_scenario_file_value(field, now)!r} but the run started with "
+                f"{_scenario_file_value(field, then)!r}"
+            )
+    raise RunDirectoryError(
+        f"{path}: " + "; ".join(differences) + ". The file records the run's scenario: restore "
+        "it, or train a new run on the new scenario"
+    )
+
+
+def _remove_stale_temporaries(out: Path) -> None:
+    """Remove what a killed training left of its atomic writes in `out` (`model.atomic`)."""
+    for name in RUN_FILES:
+        remove_stale_temporaries(out, name)
+
+
+# --- the shipped runs -------------------------------------------------------------------------
+def file_sha256(path) -> str:
+    """The sha256 of the file at `path`, in hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _read_manifest(manifest: Path) -> dict[str, str]:
+    """``sha256sum`` lines (hash, two spaces or space-star, path) as {path: hash}."""
+    listed = {}
+    for line in manifest.read_text(encoding="utf-8").splitlines():
+        if line.strip() and not line.startswith("#"):
+            digest, _, name = line.partition(" ")
+            listed[name.lstrip(" *")] = digest.lower()
+    return listed
+
+
+def check_shipped(path, root=None) -> None:
+    """Refuse a shipped run's file that is not the one shipped.
+
+    A file under `root` (the repository's ``runs/`` by default) is checked against the manifest
+    ``SHA256SUMS`` there: a listed file must have the sha256 listed, and a file beside listed
+    ones (in a shipped run's directory) must be listed itself. Files elsewhere, and under a
+    `root` without a manifest, are not checked.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the manifest and the expected sha256.
+    """
+    root = Path(SHIPPED_RUNS_DIR if root is None else root).resolve()
+    manifest = root / SHIPPED_MANIFEST
+    target = Path(path).resolve()
+    try:
+        relative = target.relative_to(root).as_posix()
+    except ValueError:
+        return
+    if not manifest.is_file():
+        return
+    listed = _read_manifest(manifest)
+    expected = listed.get(relative)
+    if expected is None:
+        folder = relative.rpartition("/")[0]
+        if any(name.rpartition("/")[0] == folder for name in listed):
+            raise ValueError(
+                f"{path} is not a shipped file: {manifest} lists the files of {root / folder} "
+                f"and not {relative}; it was written there later (remove it, or train with "
+                "another --out)"
+            )
+        return
+    actual = file_sha256(target)
+    if actual != expected:
+        raise ValueError(
+            f"{path} is not the shipped file: its sha256 is {actual}, but {manifest} records "
+            f"{expected} for {relative}; it was overwritten (by a training run, say). Restore "
+            f"it (git checkout -- runs/{relative}), or if it was retrained on purpose, record "
+            f"it: cd {root} && sha256sum {relative}, into {SHIPPED_MANIFEST}"
+        )
 
 
 def train(
@@ -263,6 +618,7 @@ def train(
     out_dir,
     *,
     resume: bool = False,
+    overwrite: bool = False,
     progress: bool = True,
     callback: Callable[[dict], bool | None] | None = None,
 ) -> TrainingRun:
@@ -280,14 +636,22 @@ def train(
     config : DDPGConfig
         Table IV and the choices the paper leaves open.
     out_dir : str or Path
-        The run directory (created). A new run refuses a directory that holds a run with a
-        checkpoint; a run stopped before its first checkpoint (logs, no checkpoint) has nothing
-        to resume, and a new run in its directory starts it over, replacing its logs.
+        The run directory (created), held under `run_lock` while training: another process
+        training there, or a study directory, is refused. A new run refuses a directory that
+        holds a run with a checkpoint (unless `overwrite`); a run stopped before its first
+        checkpoint (logs, no checkpoint) has nothing to resume, and a new run in its directory
+        starts it over, replacing its logs. A new run also refuses a disk that could not hold
+        a few checkpoints.
     resume : bool
         Continue the run in `out_dir` from its checkpoint: the episode counter, the logs (cut
         back to the checkpoint's episode), networks, optimisers, replay buffer and every random
         state. Its scenario, scheme and configuration must be the run's, except `episodes`
-        (to extend or shorten the run), `device` and `backward`.
+        (to extend or shorten the run), `device` and `backward`; its config.json and
+        scenario.toml must still hold what the run started with (they record the start: a
+        resumed run with another `episodes` leaves them as they are).
+    overwrite : bool
+        For a new run: replace the run `out_dir` holds, its checkpoint and policies removed
+        first (``uavmec train --force``).
     progress : bool
         Show a progress bar with the running return and cost (means of the last 10 episodes).
     callback : callable, optional
@@ -304,9 +668,23 @@ def train(
     ------
     TrainingDivergedError
         If a loss or an episode's return is NaN or infinite.
+    RunInUseError, RunDirectoryError
+        See `out_dir` and `resume`.
+    OSError
+        A file that cannot be written, naming it (a full disk: see `out_dir`).
     """
+    if resume and overwrite:
+        raise ValueError("resume and overwrite exclude each other (--resume, --force)")
+    with run_lock(out_dir):
+        _remove_stale_temporaries(Path(out_dir))
+        return _train(scenario, scheme, config, Path(out_dir), resume=resume,
+                      overwrite=overwrite, progress=progress, callback=callback)  # fmt: skip
+
+
+def _train(scenario, scheme, config, out: Path, *, resume, overwrite, progress,
+           callback) -> TrainingRun:  # fmt: skip
+    """`train` in its locked directory."""
     scenario = Scenario() if scenario is None else scenario
-    out = Path(out_dir)
     checkpoint_path = out / CHECKPOINT_FILE
     log = CsvLog(out / LOG_FILE, LOG_COLUMNS)
     greedy_log = CsvLog(out / GREEDY_LOG_FILE, GREEDY_LOG_COLUMNS)
@@ -335,11 +713,14 @@ def train(
         np.random.default_rng(replay_seed),
         config.device,
     )
+    _check_disk_space(out, agent, buffer)
     episodes_done, steps, wall_time_s = 0, 0, 0.0
+    started_with = {"scheme": scheme, "config": config.to_dict()}  # config.json of a new run
     if resume:
         if not checkpoint_path.exists():
             raise FileNotFoundError(_nothing_to_resume(out))
-        saved = read_saved(checkpoint_path, config.device)
+        saved = read_saved(checkpoint_path, config.device, entries=_CHECKPOINT_ENTRIES)
+        started_with = _check_run_files(out, saved)
         _check_same_run(saved, scenario, scheme, config)
         agent.load_state_dict(saved["agent"])
         buffer.load_state_dict(saved["replay_buffer"])
@@ -356,18 +737,25 @@ def train(
         greedy_log.load(up_to_episode=episodes_done)
         _mend_best_policy(out, greedy_log.rows, episodes_done)
     else:
-        if checkpoint_path.exists():
+        if checkpoint_path.exists() and not overwrite:
             raise FileExistsError(
-                f"{out} holds a run; resume it (--resume) or choose another directory"
+                f"{out} holds a run; resume it (--resume, resume=True), start it over (--force, "
+                "overwrite=True) or choose another directory"
             )
-        out.mkdir(parents=True, exist_ok=True)
+        if overwrite:
+            # The checkpoint first: stopped here, the directory is a run without one, which a
+            # new run starts over.
+            for name in (CHECKPOINT_FILE, POLICY_FILE, BEST_POLICY_FILE):
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(out / name)
         if log.path.exists() or greedy_log.path.exists():
             # Stopped before its first checkpoint: nothing to resume, so start over cleanly.
             log._write()
             greedy_log._write()
-        save_scenario(scenario, out / "scenario.toml", overwrite=True)
-        settings = {"scheme": scheme, "config": config.to_dict()}
-        atomic_write_text(out / "config.json", json.dumps(settings, indent=2) + "\n")
+        with _naming(out / SCENARIO_FILE):
+            save_scenario(scenario, out / SCENARIO_FILE, overwrite=True)
+        with _naming(out / CONFIG_FILE):
+            atomic_write_text(out / CONFIG_FILE, json_text(started_with, indent=2))
 
     def checkpoint() -> None:
         """Save checkpoint.pt and policy.pt, and log the greedy policy's episode."""
@@ -385,7 +773,10 @@ def train(
             scenario=scenario,
             scheme=scheme,
             config=config,
-            extra={"vector_loop": vector_loop.state_dict()} if vectorised else {},
+            extra={
+                "started_with": started_with,
+                **({"vector_loop": vector_loop.state_dict()} if vectorised else {}),
+            },
         )
         # On its own environment and the scenario's layout (or the validation layouts): no
         # random stream is touched.
@@ -561,7 +952,8 @@ def train(
         if due or stopped or episodes_done == config.episodes:
             checkpoint()
     bar.close()
-    return TrainingRun(out, episodes_done, steps, load_agent(out / POLICY_FILE, config.device))
+    agent = load_agent(out / POLICY_FILE, config.device, check_manifest=False)  # just written
+    return TrainingRun(out, episodes_done, steps, agent)
 
 
 def _kept(checkpoint_path: Path, episodes_done: int) -> str:
@@ -727,10 +1119,23 @@ def _save(out: Path, *, agent, buffer, rng, counters, scenario, scheme, config,
         "rng": rng,
         **(extra or {}),
     }
-    with atomic_path(out / CHECKPOINT_FILE) as temporary:
-        torch.save(checkpoint, temporary)
-    with atomic_path(out / POLICY_FILE) as temporary:
-        torch.save({**common, "actor": agent.actor.state_dict()}, temporary)
+    policy = {**common, "actor": agent.actor.state_dict()}
+    try:
+        _torch_save(checkpoint, out / CHECKPOINT_FILE)
+    except OSError as error:
+        # The actor alone is far smaller than the checkpoint (no replay buffer): keep it if it
+        # fits, so that the episodes trained since the last checkpoint are not all lost.
+        kept = f"{POLICY_FILE} could not be written either"
+        with contextlib.suppress(OSError):
+            _torch_save(policy, out / POLICY_FILE)
+            kept = f"{POLICY_FILE} holds the actor of episode {counters['episodes']}"
+        raise OSError(
+            error.errno,
+            f"{error.strerror}; {CHECKPOINT_FILE} keeps the last checkpoint written, if any, "
+            f"and {kept}",
+            error.filename,
+        ) from None
+    _torch_save(policy, out / POLICY_FILE)
 
 
 def save_policy(path: Path, actor: MLP, scenario: Scenario, scheme: str, config: DDPGConfig,
@@ -747,14 +1152,16 @@ def save_policy(path: Path, actor: MLP, scenario: Scenario, scheme: str, config:
         "wall_time_s": 0.0,
         "actor": actor.state_dict(),
     }
-    with atomic_path(path) as temporary:
-        torch.save(saved, temporary)
+    _torch_save(saved, Path(path))
 
 
 def _keep_best_policy(out: Path) -> None:
     """The policy just saved is the best so far: copy it to best_policy.pt, atomically."""
-    with atomic_path(out / BEST_POLICY_FILE) as temporary:
-        shutil.copyfile(out / POLICY_FILE, temporary)
+    try:
+        with atomic_path(out / BEST_POLICY_FILE) as temporary:
+            shutil.copyfile(out / POLICY_FILE, temporary)
+    except OSError as error:
+        raise _named(error, out / BEST_POLICY_FILE) from None
 
 
 def _mend_best_policy(out: Path, greedy_rows: list[dict], episodes_done: int) -> None:
@@ -776,11 +1183,11 @@ def _check_same_run(saved: dict, scenario: Scenario, scheme: str, config: DDPGCo
     differences = []
     if saved["scheme"] != scheme:
         differences.append(f"scheme {saved['scheme']!r}, not {scheme!r}")
-    if Scenario(**saved["scenario"]) != scenario:
+    if _saved_scenario(saved, "the checkpoint") != scenario:
         differences.append("another scenario")
     free = ("episodes", "device", "backward")
     # Through DDPGConfig, so that a field the saved run predates reads as its default.
-    saved_config = DDPGConfig.from_dict(saved["config"]).to_dict()
+    saved_config = _saved_config(saved, "the checkpoint").to_dict()
     settled = {key: v for key, v in saved_config.items() if key not in free}
     wanted = {key: v for key, v in config.to_dict().items() if key not in free}
     differences += [
@@ -808,9 +1215,53 @@ class TrainedAgent:
         return actor_action(self.actor, observation, self.config.device)
 
 
-def read_saved(path: Path, device: str) -> dict:
+# What every file `read_saved` reads holds, and what a checkpoint adds.
+_SAVED_ENTRIES = ("scenario", "scheme", "config", "episodes")
+_CHECKPOINT_ENTRIES = (
+    *_SAVED_ENTRIES, "steps", "wall_time_s", "agent", "replay_buffer", "rng",
+)  # fmt: skip
+
+
+def _saved_scenario(saved: dict, path) -> Scenario:
+    """The scenario a saved run holds; ValueError naming the file if it is not one."""
+    try:
+        return Scenario(**saved["scenario"])
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{path}: its scenario entry is not a scenario ({error})") from None
+
+
+def _saved_config(saved: dict, path) -> DDPGConfig:
+    """The DDPGConfig a saved run holds; ValueError naming the file if it is not one."""
+    try:
+        return DDPGConfig.from_dict(saved["config"])
+    except (TypeError, ValueError, AttributeError) as error:
+        raise ValueError(f"{path}: its config entry is not a DDPGConfig ({error})") from None
+
+
+def _check_run_files(out: Path, saved: dict) -> dict:
+    """On resume: the run's config.json and scenario.toml must hold what it started with (the
+    checkpoint records both); returns the config.json record, for the next checkpoints."""
+    started = saved.get("started_with")
+    if started is None:
+        # A checkpoint older than the record: what it holds, but for what a resume may change.
+        started = {"scheme": saved["scheme"], "config": dict(saved["config"])}
+        found = None
+        with contextlib.suppress(OSError, ValueError):
+            found = json.loads((out / CONFIG_FILE).read_text(encoding="utf-8"))
+        if isinstance(found, dict) and isinstance(found.get("config"), dict):
+            for key in ("episodes", "device", "backward"):
+                if key in found["config"]:
+                    started["config"][key] = found["config"][key]
+    check_settings_file(out / CONFIG_FILE, started)
+    check_scenario_file(out / SCENARIO_FILE, _saved_scenario(saved, out / CHECKPOINT_FILE))
+    return started
+
+
+def read_saved(path: Path, device: str, *, entries=_SAVED_ENTRIES) -> dict:
     """A ``policy.pt`` or ``checkpoint.pt`` written by `train`; ValueError naming the file if it
-    is anything else (another file, a truncated one, another format)."""
+    is anything else (another file, a truncated one, another format, an entry of `entries`
+    missing)."""
+    path = Path(path)
     try:
         saved = torch.load(path, map_location=device, weights_only=True)
     except FileNotFoundError:
@@ -824,10 +1275,18 @@ def read_saved(path: Path, device: str) -> dict:
         ) from None
     if not isinstance(saved, dict) or saved.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a uavmec DDPG checkpoint (format {CHECKPOINT_FORMAT})")
+    missing = [name for name in entries if name not in saved]
+    if missing:
+        raise ValueError(
+            f"{path} is not a complete uavmec DDPG checkpoint: it has no {', '.join(missing)} "
+            f"entr{'y' if len(missing) == 1 else 'ies'}. Use the policy.pt or checkpoint.pt "
+            "that `uavmec train` wrote, or train again"
+        )
     return saved
 
 
-def load_agent(path, device: str = "cpu", *, best: bool = False) -> TrainedAgent:
+def load_agent(path, device: str = "cpu", *, best: bool = False,
+               check_manifest: bool = True) -> TrainedAgent:  # fmt: skip
     """The actor of a run: a ``policy.pt``, ``best_policy.pt`` or ``checkpoint.pt`` file, or a
     run directory.
 
@@ -841,6 +1300,9 @@ def load_agent(path, device: str = "cpu", *, best: bool = False) -> TrainedAgent
     best : bool
         For a run directory: the actor whose greedy plan was the cheapest feasible one among
         the run's checkpoints (``best_policy.pt``), not the last one.
+    check_manifest : bool
+        Refuse a shipped file (under the repository's ``runs/``) that is not the one its
+        manifest lists (`check_shipped`).
     """
     path = Path(path)
     if path.is_dir():
@@ -850,16 +1312,23 @@ def load_agent(path, device: str = "cpu", *, best: bool = False) -> TrainedAgent
                 f"{path.parent}: no {BEST_POLICY_FILE} (no checkpoint's greedy plan was feasible, "
                 "or the run predates it)"
             )
+    if check_manifest:
+        check_shipped(path)
     saved = read_saved(path, device)
-    config = dataclasses.replace(DDPGConfig.from_dict(saved["config"]), device=device)
-    scenario = Scenario(**saved["scenario"])
+    config = dataclasses.replace(_saved_config(saved, path), device=device)
+    scenario = _saved_scenario(saved, path)
     k = scenario.num_users
     inputs = observation_size(k, config.observation)
     actor = make_actor(inputs, action_size(k), config.hidden_sizes, architecture=config.actor).to(
         device
     )
     # policy.pt holds the actor alone; checkpoint.pt holds it among the agent's networks.
-    actor.load_state_dict(saved["actor"] if "actor" in saved else saved["agent"]["actor"])
+    try:
+        actor.load_state_dict(saved["actor"] if "actor" in saved else saved["agent"]["actor"])
+    except (KeyError, TypeError, RuntimeError) as error:
+        raise ValueError(
+            f"{path}: its actor is not the one its config describes, or missing ({error})"
+        ) from None
     actor.requires_grad_(False)
     return TrainedAgent(actor, config, scenario, saved["scheme"], int(saved["episodes"]))
 

@@ -192,9 +192,16 @@ class Plan:
         return plan
 
 
+# The default mission's plan file is about 20 KB; 2000 slots of 100 users about 9 MB. A larger
+# file is refused by its size before it is parsed (its cells as strings take ten times the memory).
+MAX_PLAN_FILE_BYTES = 64 << 20
+
+
 def _read_table(path: Path) -> pd.DataFrame:
     """The plan file's cells as strings, every row checked to have one cell per column."""
-    text = read_utf8_text(path, PlanError, "plan file", "CSV text in UTF-8")
+    text = read_utf8_text(
+        path, PlanError, "plan file", "CSV text in UTF-8", max_bytes=MAX_PLAN_FILE_BYTES
+    )
     reader = csv.reader(io.StringIO(text, newline=""))
     rows, lines = [], []  # lines: where each row ends, counting the header as line 1
     try:

@@ -11,6 +11,8 @@ rule 7), each with the reason it was chosen.
 from __future__ import annotations
 
 import dataclasses
+import datetime
+import json
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -699,11 +701,30 @@ def _allowed(meta: dict) -> str:
     return f"{left}{lo}, {hi}{right} {meta['unit']}"
 
 
+def shown_as_toml(value) -> str:
+    """`value` as a scenario file writes it (a date as 1979-05-27, true, "text", [1, 2]), for
+    messages: a value read from TOML is quoted the way its file spells it, not as Python's repr
+    (``datetime.date(1979, 5, 27)``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (datetime.date, datetime.time)):  # datetime.datetime is a date
+        return value.isoformat()
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)  # a TOML basic string's escapes
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(shown_as_toml(item) for item in value) + "]"
+    if isinstance(value, dict):
+        inner = ", ".join(f"{key} = {shown_as_toml(item)}" for key, item in value.items())
+        return "{" + inner + "}"
+    return repr(value)
+
+
 def _number(name: str, value, meta: dict, *, integer: bool = False):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         kind = "an integer" if integer else "a number"
         raise ScenarioError(
-            f"scenario field '{name}' = {value!r} is not {kind}; allowed: {_allowed(meta)}"
+            f"scenario field '{name}' = {shown_as_toml(value)} is not {kind}; allowed: "
+            f"{_allowed(meta)}"
         )
     if integer:
         if isinstance(value, (float, np.floating)) and not float(value).is_integer():
@@ -737,7 +758,8 @@ def _validated(f: dataclasses.Field, value):
             value = value.tolist()
         if not isinstance(value, (tuple, list)):
             raise ScenarioError(
-                f"scenario field 'users_xy_m' = {value!r} is not a list of [x, y] positions"
+                f"scenario field 'users_xy_m' = {shown_as_toml(value)} is not a list of [x, y] "
+                "positions"
             )
         pairs = []
         for k, pair in enumerate(value, start=1):
@@ -745,7 +767,8 @@ def _validated(f: dataclasses.Field, value):
                 pair = pair.tolist()
             if not isinstance(pair, (tuple, list)) or len(pair) != 2:
                 raise ScenarioError(
-                    f"scenario field 'users_xy_m': user {k} = {pair!r} is not an [x, y] pair"
+                    f"scenario field 'users_xy_m': user {k} = {shown_as_toml(pair)} is not an "
+                    "[x, y] pair"
                 )
             pairs.append(tuple(_number(f"users_xy_m[{k}]", v, meta) for v in pair))
         return tuple(pairs)
@@ -755,7 +778,8 @@ def _validated(f: dataclasses.Field, value):
             value = value.tolist()
         if not isinstance(value, (tuple, list)) or len(value) != n:
             raise ScenarioError(
-                f"scenario field '{f.name}' = {value!r} must be a list of {n} numbers [m]"
+                f"scenario field '{f.name}' = {shown_as_toml(value)} must be a list of {n} "
+                "numbers [m]"
             )
         return tuple(_number(f.name, v, meta) for v in value)
     return _number(f.name, value, meta, integer=f.type in ("int", int))

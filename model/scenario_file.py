@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from model.atomic import atomic_write_text, read_utf8_text
-from model.scenario import Scenario, ScenarioError
+from model.scenario import Scenario, ScenarioError, shown_as_toml
 from model.units import dbm_to_watt, watt_to_dbm
 
 __all__ = ["load_scenario", "save_scenario", "scenario_from_mapping", "scenario_to_toml"]
@@ -81,8 +81,8 @@ def scenario_from_mapping(data: dict, where: str = "scenario") -> Scenario:
                     or not np.isfinite(value)
                 ):
                     raise ScenarioError(
-                        f"{where}: scenario field '{key}' = {value!r} must be a finite number "
-                        "of dBm"
+                        f"{where}: scenario field '{key}' = {shown_as_toml(value)} must be a "
+                        "finite number of dBm"
                     )
                 value = float(dbm_to_watt(value))
             values[f.name] = value
@@ -90,6 +90,12 @@ def scenario_from_mapping(data: dict, where: str = "scenario") -> Scenario:
         return Scenario(**values)
     except ScenarioError as error:
         raise ScenarioError(f"{where}: {error}") from None
+
+
+# A scenario file is a few kilobytes (`uavmec scenario new` writes about 6 KB with a comment per
+# field, a thousand users' positions add about 30 KB); a larger file is refused before it is
+# parsed, as parsing tens of megabytes of TOML takes minutes and hundreds of MB.
+MAX_SCENARIO_FILE_BYTES = 1 << 20
 
 
 def load_scenario(path) -> Scenario:
@@ -102,11 +108,22 @@ def load_scenario(path) -> Scenario:
         scenario rejects (see `scenario_from_mapping`).
     """
     path = Path(path)
-    text = read_utf8_text(path, ScenarioError, "scenario file", "TOML, which is UTF-8 text")
+    text = read_utf8_text(
+        path,
+        ScenarioError,
+        "scenario file",
+        "TOML, which is UTF-8 text",
+        max_bytes=MAX_SCENARIO_FILE_BYTES,
+    )
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(f"{path}: not valid TOML: {error}") from error
+    except RecursionError:  # arrays or tables nested thousands deep: no scenario is
+        raise ScenarioError(
+            f"{path}: nested too deeply to read (arrays or tables inside one another thousands "
+            "of levels deep); a scenario file has [sections] of keys and lists of numbers"
+        ) from None
     return scenario_from_mapping(data, str(path))
 
 
@@ -144,5 +161,5 @@ def save_scenario(scenario: Scenario, path, *, overwrite: bool = False) -> None:
     """Write `scenario_to_toml` to `path` atomically; refuses to replace a file unless asked."""
     path = Path(path)
     if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True (--force) to replace it")
+        raise FileExistsError(f"{path} exists; give --force to replace it (Python: overwrite=True)")
     atomic_write_text(path, scenario_to_toml(scenario))

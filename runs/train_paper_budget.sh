@@ -20,8 +20,11 @@ for seed in 0 1 2; do
     resume=()
     if [[ -f "${out}/checkpoint.pt" ]]; then
         resume=(--resume)
+    elif [[ -e "${out}/policy.pt" ]]; then
+        resume=(--force)  # a run without its checkpoint starts over, deliberately
     fi
     uavmec train --scheme "${scheme}" --seed "${seed}" --episodes 1000 --threads 1 \
         --shield "${shield}" --out "${out}" "${resume[@]}"
     uavmec rollout "${out}" -o "${out}/greedy_plan.csv"
 done
+echo "retrained shipped files: record their new checksums in runs/SHA256SUMS (cd runs && sha256sum PATHS), or ddpg-shipped refuses them"

@@ -25,9 +25,9 @@ from studies.methods import (
     require_methods,
     run_cell,
 )
-from studies.paired import format_paired, paired_tables, write_paired_tables
+from studies.paired import format_paired, paired_tables
 from studies.presets import method_settings
-from studies.tables import format_table, summarize_runs, write_csv
+from studies.tables import format_table, summarize_runs, write_csvs
 
 __all__ = [
     "COMPARE_GROUPS",
@@ -160,11 +160,17 @@ def run_compare(
     )
     runs = with_lower_bounds(pd.DataFrame(rows), cells, scenario)
     summary = summarize_runs(runs)
-    write_csv(runs, Path(study) / "runs.csv")
-    write_csv(summary, Path(study) / "summary.csv")
     # The per-layout comparisons (studies.paired): normalised.csv and paired.csv beside them.
     tables = paired_tables(runs)
-    write_paired_tables(tables, study)
+    # One result: the four tables are replaced together, or (a write error) none of them.
+    write_csvs(
+        {
+            Path(study) / "runs.csv": runs,
+            Path(study) / "summary.csv": summary,
+            Path(study) / "normalised.csv": tables.normalised,
+            Path(study) / "paired.csv": tables.paired,
+        }
+    )
     echo(format_table(summary, tables.normalised))
     echo(format_paired(tables))
     return runs, summary

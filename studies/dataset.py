@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from model.atomic import atomic_write_text
 from model.evaluate import evaluate
 from model.scenario import Scenario
 from model.scenario_file import load_scenario, scenario_from_mapping
 from model.transition import check_scheme
+from studies.files import json_text, write_together
 from studies.grid import Cell, CellResult, cell_file, read_cells, run_study
 
 __all__ = [
@@ -180,7 +180,6 @@ def build_dataset(
     )  # fmt: skip
     data = load_dataset(study)
     table = pd.DataFrame(rows)
-    atomic_write_text(study / "layouts.csv", table.to_csv(index=False))
     manifest = {
         "scheme": config["scheme"],
         "layouts": data.layouts,
@@ -193,7 +192,17 @@ def build_dataset(
         "build_wall_s_this_run": time.perf_counter() - start,
         "command": command,
     }
-    atomic_write_text(study / DATASET_FILE, json.dumps(manifest, indent=2) + "\n")
+    # Strict JSON (studies.files), written with layouts.csv: both are replaced, or neither.
+    texts = {
+        study / "layouts.csv": table.to_csv(index=False),
+        study / DATASET_FILE: json_text(manifest, indent=2),
+    }
+    write_together(
+        {
+            path: (lambda temporary, text=text: temporary.write_text(text, encoding="utf-8"))
+            for path, text in texts.items()
+        }
+    )
     echo(
         f"{study}: {data.layouts} layouts, {len(data.actions)} slots, sha256 {data.sha256[:16]}..."
     )

@@ -13,8 +13,10 @@ constraint is kept in the CSV with ``feasible = False`` and drawn hollow.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Callable
+import io
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,12 +32,20 @@ from model.atomic import atomic_path
 from model.cost import average_cost
 from model.plan import Plan
 from model.scenario import Scenario
+from studies.files import named_write, write_together
 from studies.grid import Cell, cell_file, run_study
 from studies.methods import method_spec, require_methods, run_cell, schemes_of
 from studies.presets import method_settings
-from studies.tables import write_csv
 
-__all__ = ["FIGURES", "plot_convergence", "plot_lines", "run_figure", "save_figure"]
+__all__ = [
+    "FIGURES",
+    "held_figures",
+    "plot_convergence",
+    "plot_lines",
+    "run_figure",
+    "save_figure",
+    "write_with_figures",
+]
 
 
 @dataclass(frozen=True)
@@ -58,12 +68,47 @@ def _sweep(methods, parameter: str, values, seeds=(0,), schemes=None) -> list[Ce
     return cells
 
 
+# While `held_figures` runs: the PNGs `save_figure` was asked for, as (path, bytes), not written.
+_held: list[tuple[Path, bytes]] | None = None
+
+
 def save_figure(figure, path: Path) -> None:
-    """Lay out, write the PNG atomically and close the figure."""
+    """Lay out, write the PNG atomically (an error names `path`) and close the figure; inside
+    `held_figures`, keep the PNG for the caller to write with its tables instead."""
     figure.tight_layout()
-    with atomic_path(path) as temporary:
-        figure.savefig(temporary, dpi=130, format="png")
-    plt.close(figure)
+    try:
+        if _held is not None:
+            buffer = io.BytesIO()
+            figure.savefig(buffer, dpi=130, format="png")
+            _held.append((Path(path), buffer.getvalue()))
+            return
+        with named_write(path), atomic_path(path) as temporary:
+            figure.savefig(temporary, dpi=130, format="png")
+    finally:
+        plt.close(figure)
+
+
+@contextlib.contextmanager
+def held_figures() -> Iterator[list[tuple[Path, bytes]]]:
+    """Hold the PNGs drawn meanwhile (`save_figure`) as (path, bytes), so that a study writes
+    them and its tables together (`studies.files.write_together`): all or none."""
+    global _held
+    previous, _held = _held, []
+    try:
+        yield _held
+    finally:
+        _held = previous
+
+
+def write_with_figures(tables: dict, figures) -> list[Path]:
+    """Write `tables` (``{path: DataFrame}``) and the held `figures` together."""
+    writers = {
+        path: (lambda temporary, table=table: table.to_csv(temporary, index=False))
+        for path, table in tables.items()
+    }
+    for path, data in figures:
+        writers[path] = lambda temporary, data=data: temporary.write_bytes(data)
+    return write_together(writers)
 
 
 def _method_label(method: str, scheme: str) -> str:
@@ -323,7 +368,9 @@ def run_figure(
         progress=progress,
         description=name,
     )
-    table = figure.draw(study, cells, pd.DataFrame(rows), scenario)
-    write_csv(table, study / f"{name}.csv")
+    # The table and the figure are one result: written together, or (an error) neither.
+    with held_figures() as figures:
+        table = figure.draw(study, cells, pd.DataFrame(rows), scenario)
+    write_with_figures({study / f"{name}.csv": table}, figures)
     echo(f"wrote {study / f'{name}.csv'} and {study / f'{name}.png'}")
     return table

@@ -33,12 +33,11 @@ import pandas as pd
 from model.scenario import Scenario
 from studies.bounds import with_lower_bounds
 from studies.compare import ComparePreset, compare_cells
-from studies.figures import save_figure
+from studies.figures import held_figures, save_figure, write_with_figures
 from studies.grid import run_study
 from studies.methods import require_methods, run_cell
-from studies.paired import effective_cost, paired_tables, write_paired_tables
+from studies.paired import effective_cost, paired_tables
 from studies.presets import method_settings
-from studies.tables import write_csv
 
 __all__ = ["GENERALISE_METHODS", "HELD_OUT_LAYOUTS", "generalisation_table", "run_generalise"]
 
@@ -179,11 +178,20 @@ def run_generalise(
         description="generalise",
     )
     runs = with_lower_bounds(pd.DataFrame(rows), cells, scenario)
-    write_csv(runs, study / "runs.csv")
-    write_paired_tables(paired_tables(runs), study)
+    tables = paired_tables(runs)
     table = generalisation_table(runs)
-    write_csv(table, study / "generalise.csv")
-    _draw(study, runs)
+    # The tables and the figure are one result: replaced together, or (an error) none of them.
+    with held_figures() as figures:
+        _draw(study, runs)
+    write_with_figures(
+        {
+            study / "runs.csv": runs,
+            study / "normalised.csv": tables.normalised,
+            study / "paired.csv": tables.paired,
+            study / "generalise.csv": table,
+        },
+        figures,
+    )
     with pd.option_context("display.width", 160, "display.max_columns", 20):
         echo(table.round(4).to_string(index=False))
     echo(f"wrote {study / 'generalise.csv'} and {study / 'generalise.png'} beside runs.csv")

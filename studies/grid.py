@@ -22,8 +22,12 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import csv
 import dataclasses
+import errno
+import io
 import json
+import math
 import multiprocessing
 import os
 import re
@@ -35,8 +39,10 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from model.atomic import atomic_write_text
+from model.processes import end_with_parent, exclusive_lock, lock_holder
 from model.scenario import Scenario, with_random_users
 from model.scenario_file import load_scenario, scenario_to_toml
+from studies.files import json_text, json_value, named_write, write_json
 
 __all__ = [
     "BACKENDS",
@@ -46,9 +52,12 @@ __all__ = [
     "StudyConfigError",
     "StudyLockedError",
     "finished_cells",
+    "is_study_dir",
+    "is_training_run_dir",
     "load_row",
     "prepare_study_dir",
     "read_cells",
+    "reading_study",
     "run_grid",
     "run_study",
     "study_lock",
@@ -64,6 +73,10 @@ _ONE_THREAD = {
     "MKL_NUM_THREADS": "1",
     "NUMEXPR_NUM_THREADS": "1",
 }
+
+
+# The pid of the study's process, for its worker processes (`_one_thread_environment`).
+_PARENT_ENV = "UAVMEC_STUDY_PARENT_PID"
 
 
 class StudyConfigError(ValueError):
@@ -182,7 +195,7 @@ def prepare_study_dir(study_dir, scenario: Scenario, config: dict) -> Path:
     (study / "cells").mkdir(parents=True, exist_ok=True)
     scenario_file = study / "scenario.toml"
     config_file = study / "config.json"
-    config_text = json.dumps(config, indent=2, sort_keys=True) + "\n"
+    config_text = json_text(config, indent=2, sort_keys=True)
     if config_file.exists():
         stored = json.loads(config_file.read_text())
         if stored != json.loads(config_text):
@@ -195,8 +208,10 @@ def prepare_study_dir(study_dir, scenario: Scenario, config: dict) -> Path:
             raise StudyConfigError(
                 f"{study} holds a study of another scenario; choose another --out or delete {study}"
             )
-    atomic_write_text(scenario_file, scenario_to_toml(scenario))
-    atomic_write_text(config_file, config_text)
+    with named_write(scenario_file):
+        atomic_write_text(scenario_file, scenario_to_toml(scenario))
+    with named_write(config_file):
+        atomic_write_text(config_file, config_text)
     return study
 
 
@@ -207,9 +222,12 @@ def _result_path(study: Path, cell: Cell) -> Path:
 def _store(study: Path, cell: Cell, result: CellResult) -> None:
     """Write a cell's files, then its row; the row's file is what marks the cell finished."""
     for name, text in result.files.items():
-        atomic_write_text(study / "cells" / f"{cell.key}.{name}", text)
+        path = study / "cells" / f"{cell.key}.{name}"
+        with named_write(path):
+            atomic_write_text(path, text)
     record = {"cell": dataclasses.asdict(cell), "row": result.row, "files": sorted(result.files)}
-    atomic_write_text(_result_path(study, cell), json.dumps(record, indent=2) + "\n")
+    # Strict JSON: a missing figure (NaN, e.g. the decision time of a precomputed plan) is null.
+    write_json(_result_path(study, cell), record)
 
 
 # Every field `_store` writes, and the type a reader needs it to have.
@@ -263,7 +281,53 @@ def _read_cell_file(path: Path, cell: Cell | None = None) -> tuple[dict | None, 
     for name in files:
         if not (path.parent / f"{key}.{name}").is_file():
             return None, f"its {name} is missing ({path.parent / f'{key}.{name}'})"
+    if "plan.csv" in files:
+        plan_path = path.parent / f"{key}.plan.csv"
+        problem = _plan_file_problem(plan_path, record["row"].get("num_slots"))
+        if problem is not None:
+            return None, f"its plan.csv {problem} ({plan_path})"
+    # Strict JSON has no NaN: `_store` writes a missing figure as null, which is NaN again here.
+    record["row"] = {name: json_value(value) for name, value in record["row"].items()}
     return record, None
+
+
+def _plan_file_problem(path: Path, num_slots=None) -> str | None:
+    """What is wrong with a stored plan file, or None: it must be UTF-8 CSV ending in a whole
+    line, a header and at least one row, every row as many fields as the header, every field
+    empty or a number, and (where the cell's row says ``num_slots``) a row per slot and one for
+    the final position. `Plan.from_csv` checks the plan itself when a study reads it; this is
+    what a file cut short or emptied by a crash or a full disk breaks."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        return f"cannot be read ({error})"
+    if not text.strip():
+        return "is empty"
+    if not text.endswith("\n"):
+        return "ends inside a line (truncated?)"
+    try:
+        rows = [row for row in csv.reader(io.StringIO(text, newline="")) if row]
+    except csv.Error as error:
+        return f"is not CSV ({error})"
+    header, body = rows[0], rows[1:]
+    if not body:
+        return "has a header but no rows"
+    for number, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            return f"has {len(row)} fields on line {number}; the header has {len(header)}"
+        for name, value in zip(header, row, strict=True):
+            if value.strip():
+                try:
+                    float(value)
+                except ValueError:
+                    return f"has {value!r} on line {number}, column {name}: not a number"
+    counted = isinstance(num_slots, int | float) and math.isfinite(num_slots)
+    if counted and len(body) != int(num_slots) + 1:
+        return (
+            f"has {len(body)} rows; its cell has {int(num_slots)} slots, so "
+            f"{int(num_slots) + 1} (truncated?)"
+        )
+    return None
 
 
 def load_row(study_dir, cell: Cell) -> dict | None:
@@ -324,24 +388,6 @@ LOCK_NAME = "study.lock"
 _held: dict[Path, int] = {}  # lock files this process holds, with how often it entered each
 
 
-def _pid_runs(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # it runs, as another user
-        return True
-    except (OverflowError, ValueError):
-        return False
-    return True
-
-
-def _read_pid(handle: int) -> int | None:
-    os.lseek(handle, 0, os.SEEK_SET)
-    text = os.read(handle, 64).decode("ascii", "replace").strip()
-    return int(text) if text.isdigit() else None
-
-
 @contextlib.contextmanager
 def study_lock(study_dir) -> Iterator[Path]:
     """Hold the study directory's lock (``study.lock``, holding this process's pid).
@@ -356,8 +402,6 @@ def study_lock(study_dir) -> Iterator[Path]:
     StudyLockedError
         If another process holds it; the message names its pid.
     """
-    import fcntl
-
     study = Path(study_dir)
     study.mkdir(parents=True, exist_ok=True)
     path = (study / LOCK_NAME).resolve()
@@ -368,55 +412,83 @@ def study_lock(study_dir) -> Iterator[Path]:
         finally:
             _held[path] -= 1
         return
-    while True:
-        handle = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = _read_pid(handle)
-            os.close(handle)
-            who = (
-                f"pid {holder}"
-                if holder is not None
-                else "a process that has not written its pid yet"
-            )
-            raise StudyLockedError(
-                f"{study} is in use: another study is running there ({who}, lock {path}); wait "
-                "for it to finish, stop it, or choose another --out"
-            ) from None
-        except BaseException:
-            os.close(handle)
-            raise
-        try:
-            same = os.path.samestat(os.fstat(handle), os.stat(path))
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        os.close(handle)  # its holder removed the file as we opened it: take the new one
-    try:
-        previous = _read_pid(handle)
-        if previous is not None and previous != os.getpid():
-            state = "no longer runs" if not _pid_runs(previous) else "no longer holds it"
-            _warn(f"{path} was left by pid {previous}, which {state}; taking the lock over")
-        os.ftruncate(handle, 0)
-        os.lseek(handle, 0, os.SEEK_SET)
-        os.write(handle, f"{os.getpid()}\n".encode())
-        os.fsync(handle)
+
+    def busy(who: str) -> StudyLockedError:
+        return StudyLockedError(
+            f"{study} is in use: another study is running there ({who}, lock {path}); wait "
+            "for it to finish, stop it, or choose another --out"
+        )
+
+    with exclusive_lock(path, busy, _warn):
         _held[path] = 1
         try:
             yield path
         finally:
             del _held[path]
-            # Remove the file before dropping the lock: a process that opened it meanwhile sees
-            # that the path no longer names its file and opens a new one.
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(path)
-    finally:
-        os.close(handle)
+
+
+@contextlib.contextmanager
+def reading_study(study_dir) -> Iterator[None]:
+    """Hold `study_dir`'s `study_lock` while a command reads a study's results (``study
+    tables``, ``profile``, ``security``): a study still running there is refused
+    (`StudyLockedError`) instead of read half-way, and none starts meanwhile. A directory that
+    does not exist is left alone (the command says what it lacks); in one this process may not
+    write (shipped results), the lock cannot be taken, so it is only checked that no process
+    holds it.
+    """
+    study = Path(study_dir)
+    if not study.is_dir():
+        yield
+        return
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(study_lock(study))
+        except OSError as error:
+            if not isinstance(error, PermissionError) and error.errno != errno.EROFS:
+                raise
+            _check_unlocked(study)
+        yield
+
+
+def _check_unlocked(study: Path) -> None:
+    """Refuse (`StudyLockedError`) if a process holds `study`'s lock, without taking it."""
+    who = lock_holder(study / LOCK_NAME)
+    if who is not None:
+        raise StudyLockedError(
+            f"{study} is in use: a study is running there ({who}); wait for it to finish "
+            "or stop it, then run this again"
+        )
+
+
+def is_study_dir(path) -> bool:
+    """Whether `path` is a study's directory: it holds the study's lock file, or the layout
+    `prepare_study_dir` makes (``config.json`` and ``scenario.toml`` beside a ``cells/``
+    folder). A command that writes elsewhere (``train --out``) refuses such a directory."""
+    folder = Path(path)
+    if not folder.is_dir():
+        return False
+    if (folder / LOCK_NAME).exists():
+        return True
+    return (folder / "cells").is_dir() and (
+        (folder / "config.json").is_file() or (folder / "scenario.toml").is_file()
+    )
+
+
+def is_training_run_dir(path) -> bool:
+    """Whether `path` is a training run's directory (``train``, ``general train``): a
+    ``checkpoint.pt`` or ``policy.pt`` beside a ``config.json``, and no ``cells/`` folder. A
+    study refuses to write there."""
+    folder = Path(path)
+    if not folder.is_dir() or (folder / "cells").exists():
+        return False
+    weights = (folder / "checkpoint.pt").is_file() or (folder / "policy.pt").is_file()
+    return weights and (folder / "config.json").is_file()
 
 
 def _one_thread_worker() -> None:
+    parent = os.environ.pop(_PARENT_ENV, None)
+    if parent is not None and parent.isdigit():  # a worker of `_execute`'s pool
+        end_with_parent(int(parent))
     os.environ.update(_ONE_THREAD)
     with contextlib.suppress(ImportError):
         import torch
@@ -426,9 +498,12 @@ def _one_thread_worker() -> None:
 
 @contextlib.contextmanager
 def _one_thread_environment() -> Iterator[None]:
-    """Environment variables every child process inherits, restored afterwards."""
-    saved = {name: os.environ.get(name) for name in _ONE_THREAD}
+    """Environment variables every child process inherits, restored afterwards: one thread,
+    and this process's pid, so that a worker ends with it (`end_with_parent`; a spawned worker
+    inherits the environment, so the pool's initializer needs no argument)."""
+    saved = {name: os.environ.get(name) for name in (*_ONE_THREAD, _PARENT_ENV)}
     os.environ.update(_ONE_THREAD)
+    os.environ[_PARENT_ENV] = str(os.getpid())
     try:
         yield
     finally:

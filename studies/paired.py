@@ -58,6 +58,8 @@ runs (as in a compare).
 
 from __future__ import annotations
 
+import copy
+import csv
 import math
 import zlib
 from dataclasses import dataclass
@@ -67,7 +69,9 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from studies.tables import format_table, summarize_runs, write_csv
+from studies.files import named_write
+from studies.grid import reading_study
+from studies.tables import format_table, summarize_runs, write_csvs
 
 __all__ = [
     "NOT_ENOUGH_RUNS",
@@ -166,10 +170,92 @@ class PairedTables(NamedTuple):
 
 
 # --- reading and checking runs -------------------------------------------------------------------
-def check_runs(runs: pd.DataFrame, source="runs") -> pd.DataFrame:
+# Columns of runs.csv that hold numbers (besides cost and seed, checked on their own); a cell of
+# one of them that is not a number is refused. Other columns (a sweep's parameter) are numbers
+# where every cell is one, text otherwise.
+NUMBER_COLUMNS = (
+    "energy_J",
+    "delay_s",
+    "unfinished_bits",
+    "uav_energy_J",
+    "solve_time_s",
+    "decision_time_us",
+    "training_time_s",
+    "num_slots",
+    "lower_bound",
+    "gap_to_bound",
+)
+TEXT_COLUMNS = ("method", "scheme", "layout", "no_plan")
+_TRUTH = {"True": True, "False": False, "true": True, "false": False}
+
+
+def _place(lines, row: int) -> str:
+    """Where row `row` (from 0) is: its line of the file, or its row of a table (from 1)."""
+    return f"row {row + 1}" if lines is None else f"line {lines[row]}"
+
+
+def _numbers(column: pd.Series, name: str, source, lines, finite=False) -> pd.Series:
+    """`column` as floats (an empty cell NaN), refused naming the first cell that is not a
+    number (or, with `finite`, that is written as inf or NaN)."""
+    text = column.astype(object)
+    values = pd.to_numeric(text.where(text.astype(str).str.strip() != "", None), errors="coerce")
+    unreadable = values.isna() & text.notna() & (text.astype(str).str.strip() != "")
+    words = text.astype(str).str.strip().str.lower()
+    written_nan = words.isin(["nan", "-nan", "+nan"]) & text.map(
+        lambda value: isinstance(value, str)
+    )
+    infinite = pd.Series(np.isinf(values.to_numpy(dtype=float)), index=values.index)
+    unreadable &= ~written_nan
+    if finite and (written_nan | infinite).any():
+        bad = written_nan | infinite
+        row = int(np.flatnonzero(bad.to_numpy())[0])
+        raise ValueError(
+            f"{source}: {name} = {text.iloc[row]!r} in {_place(lines, row)} is not a finite "
+            "number: inf and NaN are no result (a run without a plan leaves it empty)"
+        )
+    if unreadable.any() or written_nan.any():
+        row = int(np.flatnonzero((unreadable | written_nan).to_numpy())[0])
+        hint = " (an empty cost is a run without a plan)" if name == "cost" else ""
+        raise ValueError(
+            f"{source}: {name} = {text.iloc[row]!r} in {_place(lines, row)} is not a number{hint}"
+        )
+    return values.astype(float)
+
+
+def _truths(column: pd.Series, source, lines) -> pd.Series:
+    """`feasible` as booleans: True or False (an empty cell is False: a run without a plan);
+    anything else is refused, naming it (it used to make the column text, where "False" is
+    true)."""
+
+    def truth(value):
+        if isinstance(value, bool | np.bool_):
+            return bool(value)
+        if value is None or (isinstance(value, float) and math.isnan(value)) or value == "":
+            return False
+        if isinstance(value, str) and value.strip() in _TRUTH:
+            return _TRUTH[value.strip()]
+        if isinstance(value, int | np.integer) and value in (0, 1):
+            return bool(value)
+        return None
+
+    values = column.astype(object).map(truth)
+    bad = values.isna().to_numpy()
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"{source}: feasible = {column.iloc[row]!r} in {_place(lines, row)} is not True or "
+            "False"
+        )
+    return values.astype(bool)
+
+
+def check_runs(runs: pd.DataFrame, source="runs", lines=None) -> pd.DataFrame:
     """`runs` with ``cost`` as numbers and ``feasible`` as booleans, refused (ValueError naming
-    what is wrong) if a column is missing, it is empty, a cost is not a number, or a method has
-    two runs with the same scheme, layout and seed."""
+    `source`, the row, or with `lines` (the file's line of each row) the line, and the column)
+    if a column is missing, it is empty, a cost is not a finite number (empty is a run without
+    a plan, which must be infeasible), ``feasible`` is not True or False, a seed is not an
+    integer >= 0, a method, scheme or layout is empty, a number column holds text, or a method
+    has two runs with the same scheme, layout and seed."""
     missing = [column for column in REQUIRED_COLUMNS if column not in runs]
     if missing:
         raise ValueError(
@@ -178,8 +264,25 @@ def check_runs(runs: pd.DataFrame, source="runs") -> pd.DataFrame:
         )
     if runs.empty:
         raise ValueError(f"{source}: no runs: nothing to compare")
+    runs = runs.reset_index(drop=True)
+    for name in ("method", "scheme", "layout"):
+        empty = runs[name].isna() | (runs[name].astype(str).str.strip() == "")
+        if empty.any():
+            row = int(np.flatnonzero(empty.to_numpy())[0])
+            raise ValueError(f"{source}: {name} is empty in {_place(lines, row)}")
+    seed = _numbers(runs["seed"], "seed", source, lines, finite=True)
+    bad_seed = (seed < 0) | (seed != np.floor(seed))
+    if bad_seed.any():
+        row = int(np.flatnonzero(bad_seed.to_numpy())[0])
+        raise ValueError(
+            f"{source}: seed = {runs['seed'].iloc[row]!r} in {_place(lines, row)} is not an "
+            "integer >= 0"
+        )
     keys = ["method", "scheme", "layout", "seed"]
-    repeated = runs[runs.duplicated(keys, keep=False)]
+    checked = runs.copy()
+    checked["seed"] = seed.astype(np.int64)
+    checked["layout"] = checked["layout"].astype(str)
+    repeated = checked[checked.duplicated(keys, keep=False)]
     if not repeated.empty:
         first = repeated.iloc[0]
         # The rows of the first repeated run only, not of every repeated one.
@@ -189,26 +292,46 @@ def check_runs(runs: pd.DataFrame, source="runs") -> pd.DataFrame:
             f"{first['method']}, scheme {first['scheme']}, layout {first['layout']}, seed "
             f"{first['seed']}: one run per method, scheme, layout and seed"
         )
-    checked = runs.copy()
-    cost = pd.to_numeric(checked["cost"], errors="coerce")
-    unreadable = cost.isna() & checked["cost"].notna()
-    if unreadable.any():
-        row = int(np.flatnonzero(unreadable)[0])
+    # A cost of inf or NaN is no result: `evaluate` gives finite figures, and a run without a
+    # plan leaves the cost empty.
+    checked["cost"] = _numbers(checked["cost"], "cost", source, lines, finite=True)
+    checked["feasible"] = _truths(checked["feasible"], source, lines)
+    planless = checked["feasible"] & checked["cost"].isna()
+    if planless.any():
+        row = int(np.flatnonzero(planless.to_numpy())[0])
         raise ValueError(
-            f"{source}: cost = {checked['cost'].iloc[row]!r} in row {row + 1} is not a number "
-            "(an empty cost is a run without a plan)"
+            f"{source}: cost is empty in {_place(lines, row)} but feasible is True: a feasible "
+            "run has a cost"
         )
-    checked["cost"] = cost
-    # An empty cell is a run without a plan; `where`, not `fillna`, so that an all-empty
-    # column (read as floats) is not downcast, which pandas deprecates.
-    checked["feasible"] = checked["feasible"].where(checked["feasible"].notna(), False).astype(bool)
-    checked["layout"] = checked["layout"].astype(str)
-    return checked.reset_index(drop=True)
+    for name in checked.columns:
+        if name in NUMBER_COLUMNS or name.startswith("violations_"):
+            checked[name] = _numbers(checked[name], name, source, lines)
+    return checked
+
+
+def _row_lines(path: Path, width: int, source) -> np.ndarray:
+    """The line of the file each data row starts on, every row checked to have `width` fields
+    (a row cut short would otherwise be read as a run with empty fields)."""
+    lines = []
+    with open(path, newline="", encoding="utf-8") as handle:
+        reader = csv.reader(handle)
+        start = 1
+        for number, fields in enumerate(reader):
+            if number > 0 and fields:  # blank lines are skipped, as pandas does
+                if len(fields) != width:
+                    raise ValueError(
+                        f"{source}: line {start} has {len(fields)} fields; the header has "
+                        f"{width} (a row cut short?)"
+                    )
+                lines.append(start)
+            start = reader.line_num + 1
+    return np.asarray(lines, dtype=np.int64)
 
 
 def read_runs(study_dir) -> pd.DataFrame:
     """A study's ``runs.csv``, checked (`check_runs`); ValueError naming the file if there is
-    none or it cannot be read."""
+    none or it cannot be read, and the file, its line and the column for a row that is cut
+    short or a cell that is not what its column holds."""
     path = Path(study_dir) / "runs.csv"
     if not path.is_file():
         raise ValueError(
@@ -216,10 +339,22 @@ def read_runs(study_dir) -> pd.DataFrame:
             "results/compare (`uavmec study compare` writes it)"
         )
     try:
-        runs = pd.read_csv(path)
+        # Every cell as its text: the checks decide what each column holds and name a cell
+        # that does not fit, instead of pandas turning a column to text for one bad cell.
+        runs = pd.read_csv(path, dtype=str, keep_default_na=False)
+        lines = _row_lines(path, len(runs.columns), path)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
         raise ValueError(f"{path}: cannot be read as a table ({error})") from None
-    return check_runs(runs, str(path))
+    except csv.Error as error:
+        raise ValueError(f"{path}: cannot be read as a table ({error})") from None
+    checked = check_runs(runs, str(path), lines)
+    for name in checked.columns:  # a sweep's parameter: a number column if every cell is one
+        if name in TEXT_COLUMNS or checked[name].dtype != object:
+            continue
+        values = pd.to_numeric(checked[name].replace("", None), errors="coerce")
+        if not (values.isna() & (checked[name] != "")).any():
+            checked[name] = values.astype(float)
+    return checked
 
 
 def effective_cost(runs: pd.DataFrame) -> np.ndarray:
@@ -341,6 +476,40 @@ def _draw_runs(ordered, counts, offsets, drawn, rng) -> np.ndarray:
     return np.where(np.arange(most) < n, values, np.nan)
 
 
+# Drawn run costs held at once, per side (8 bytes each): the bootstrap goes through its
+# resamples in chunks of this many values, so its memory does not grow with the runs (a whole
+# (reps, slots, runs) draw of 100 seeds on 2 layouts took gigabytes, 20 000 seeds ran out).
+_DRAW_BUDGET = 1 << 20
+
+
+def _chunks(reps: int, width: int) -> list[slice]:
+    """Slices of the resamples, each of at most `_DRAW_BUDGET` values (at least one row) of
+    `width` values a resample."""
+    rows = max(1, _DRAW_BUDGET // max(1, width))
+    return [slice(start, min(start + rows, reps)) for start in range(0, reps, rows)]
+
+
+def _drawn_chunks(ordered, counts, offsets, drawn, rng, most=None):
+    """`_draw_runs` of `drawn` resample by resample in `_chunks`, yielding (slice, values):
+    the same values from the same stream (each draw is taken in turn, whatever the chunk),
+    in bounded memory. `most` (at least the most runs of a layout) sizes the chunks, so that
+    two sides drawn side by side go in the same chunks."""
+    most = int(counts.max()) if most is None else most
+    for rows in _chunks(len(drawn), drawn.shape[1] * most):
+        yield rows, _draw_runs(ordered, counts, offsets, drawn[rows], rng)
+
+
+def _replicates(ordered, counts, offsets, drawn, rng, statistics) -> list[np.ndarray]:
+    """Each of `statistics` (functions of (resamples, values) with NaN padding, one value a
+    resample) over the resamples `drawn`, computed chunk by chunk."""
+    results = [np.empty(len(drawn)) for _ in statistics]
+    for rows, values in _drawn_chunks(ordered, counts, offsets, drawn, rng):
+        flat = values.reshape(values.shape[0], -1)
+        for result, statistic in zip(results, statistics, strict=True):
+            result[rows] = statistic(flat)
+    return results
+
+
 def _can_vary(counts, settings: BootstrapSettings) -> bool:
     """Whether resampling can give anything but the data back."""
     counts = np.asarray(counts)
@@ -380,11 +549,10 @@ def _mean_and_iqm(values, layouts, settings: BootstrapSettings, *names) -> dict:
     if varies:
         rng = _generator(settings, *names)
         drawn = _draw_layouts(len(counts), settings, rng)
-        resampled = _draw_runs(ordered, counts, offsets, drawn, rng).reshape(settings.reps, -1)
-        intervals = (
-            _percentile_interval(_row_mean(resampled)),
-            _percentile_interval(interquartile_mean(resampled)),
+        means, iqms = _replicates(
+            ordered, counts, offsets, drawn, rng, (_row_mean, interquartile_mean)
         )
+        intervals = (_percentile_interval(means), _percentile_interval(iqms))
     return {
         **_interval_columns("ratio_mean", float(_row_mean(point)[0]), intervals[0]),
         **_interval_columns("ratio_iqm", float(interquartile_mean(point)[0]), intervals[1]),
@@ -435,43 +603,89 @@ def normalised_summary(scores: pd.DataFrame, settings: BootstrapSettings | None 
 # --- pairs ---------------------------------------------------------------------------------------
 def _pair_runs(first: pd.DataFrame, second: pd.DataFrame) -> pd.DataFrame:
     """The pairs of two methods' runs (module docstring, Pairing): ``layout``, ``seed_a``,
-    ``seed_b``, ``cost_a``, ``cost_b`` (their ``effective`` column: +inf if infeasible)."""
+    ``seed_b``, ``cost_a``, ``cost_b`` (their ``effective`` column: +inf if infeasible), in the
+    order of A's runs, then of B's.
+
+    Built from the pairs that exist (same seed, or a run alone on its layout), not by pairing
+    every run with every run of its layout first, which needs memory growing with the square
+    of the runs a layout has.
+    """
     sides = []
-    for side, runs in (("a", first), ("b", second)):
+    for index, runs in (("i", first), ("j", second)):
         sides.append(
             pd.DataFrame(
                 {
                     "layout": runs["layout"].to_numpy(),
-                    f"seed_{side}": runs["seed"].to_numpy(),
-                    f"cost_{side}": runs["effective"].to_numpy(),
-                    f"alone_{side}": runs.groupby("layout")["seed"]
-                    .transform("size")
-                    .eq(1)
-                    .to_numpy(),
+                    "seed": runs["seed"].to_numpy(),
+                    index: np.arange(len(runs)),
+                    "alone": runs.groupby("layout")["seed"].transform("size").eq(1).to_numpy(),
                 }
             )
         )
-    pairs = sides[0].merge(sides[1], on="layout", sort=False)
-    same_seed = pairs["seed_a"] == pairs["seed_b"]
-    kept = pairs[same_seed | pairs["alone_a"] | pairs["alone_b"]]
-    return kept[["layout", "seed_a", "seed_b", "cost_a", "cost_b"]].reset_index(drop=True)
+    left, right = sides
+    found = [
+        left.merge(right, on=["layout", "seed"])[["i", "j"]],
+        left.merge(right.loc[right["alone"], ["layout", "j"]], on="layout")[["i", "j"]],
+        left.loc[left["alone"], ["layout", "i"]].merge(right, on="layout")[["i", "j"]],
+    ]
+    found = pd.concat(found, ignore_index=True)
+    # Each pair once, in A's order, then B's (the order of pandas' merge on the layout).
+    keys = np.unique(found["i"].to_numpy(np.int64) * max(1, len(second)) + found["j"].to_numpy())
+    i, j = keys // max(1, len(second)), keys % max(1, len(second))
+    return pd.DataFrame(
+        {
+            "layout": first["layout"].to_numpy()[i],
+            "seed_a": first["seed"].to_numpy()[i],
+            "seed_b": second["seed"].to_numpy()[j],
+            "cost_a": first["effective"].to_numpy()[i],
+            "cost_b": second["effective"].to_numpy()[j],
+        }
+    )
 
 
 def probability_of_improvement(cost_a, cost_b) -> float:
     """On one task: the probability that a run of A is cheaper than a run of B, ties a half
     (rliable's per-task Mann-Whitney U / (n_a n_b), lower cost better); +inf ties +inf."""
-    a = np.asarray(cost_a, dtype=float)[:, None]
-    b = np.asarray(cost_b, dtype=float)[None, :]
-    return float(np.mean((a < b) + 0.5 * (a == b)))
+    a = np.asarray(cost_a, dtype=float)[None, None, :]
+    b = np.asarray(cost_b, dtype=float)[None, None, :]
+    return float(_improvement_probabilities(a, b)[0])
 
 
-def _improvement_probabilities(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _improvement_probabilities(a: np.ndarray, b: np.ndarray, levels=None) -> np.ndarray:
     """(reps,) from resampled (reps, slots, runs) costs of A and B (NaN padding): per slot the
-    probability of improvement of its layout's draws, averaged over the slots."""
-    a, b = a[..., :, None], b[..., None, :]
-    present = ~np.isnan(a) & ~np.isnan(b)
-    score = np.where(present, (a < b) + 0.5 * (a == b), 0.0)
-    return (score.sum(axis=(-2, -1)) / present.sum(axis=(-2, -1))).mean(axis=-1)
+    probability of improvement of its layout's draws, averaged over the slots.
+
+    Counted by sorting, not by comparing every run of A with every run of B (which needs
+    memory growing with the square of the runs): per slot, each run of A is cheaper than the
+    runs of B above it and ties those equal to it. The sums are of halves, exact in floats.
+    With `levels`, `a` and `b` hold ranks 0 .. levels - 1 (as floats) instead of costs.
+    """
+    reps, slots = a.shape[:2]
+    a, b = a.reshape(reps * slots, -1), b.reshape(reps * slots, -1)
+    present_a, present_b = ~np.isnan(a), ~np.isnan(b)
+    # Costs as ranks among all of them (inf the highest), each slot's in a block of its own:
+    # one sort and one search then serve every slot. B's padding sorts at its block's end.
+    values = np.concatenate([a[present_a], b[present_b]])
+    if levels is None:
+        levels, codes = np.unique(values, return_inverse=True)
+        levels = len(levels)
+    else:
+        codes = values.astype(np.int64)
+    block = np.int64(levels + 1)
+    row = np.arange(reps * slots, dtype=np.int64)[:, None]
+    b_keys = np.where(present_b, 0, levels).astype(np.int64)
+    b_keys[present_b] = codes[present_a.sum() :]
+    b_sorted = np.sort((row * block + b_keys).ravel())
+    a_rows = np.broadcast_to(row, a.shape)[present_a]
+    a_keys = a_rows * block + codes[: present_a.sum()]
+    start = a_rows * b.shape[1]
+    below = np.searchsorted(b_sorted, a_keys, side="left") - start
+    not_above = np.searchsorted(b_sorted, a_keys, side="right") - start
+    n_b = present_b.sum(axis=1)
+    score = (n_b[a_rows] - not_above) + 0.5 * (not_above - below)
+    totals = np.bincount(a_rows, weights=score, minlength=reps * slots)
+    pairs = present_a.sum(axis=1) * n_b
+    return (totals / pairs).reshape(reps, slots).mean(axis=-1)
 
 
 def _improvement(first, second, layouts, settings: BootstrapSettings, *names):
@@ -496,8 +710,28 @@ def _improvement(first, second, layouts, settings: BootstrapSettings, *names):
     drawn = _draw_layouts(len(layouts), settings, rng)
     # A and B are drawn independently within each drawn layout (rliable's
     # StratifiedIndependentBootstrap), the layouts once for both.
-    resampled = [_draw_runs(*stratum, drawn, rng) for stratum in strata]
-    interval = _percentile_interval(_improvement_probabilities(*resampled))
+    # All of A's draws come before B's in the stream: B's generator starts where A's draws
+    # end, found by drawing them once unused, so that both sides go chunk by chunk.
+    most = int(max(stratum[1].max() for stratum in strata))
+    # The draws only compare costs: draw their ranks among both sides' costs instead (exact
+    # small integers in floats), which spares ranking every chunk of draws again.
+    levels, ranks = np.unique(np.concatenate([strata[0][0], strata[1][0]]), return_inverse=True)
+    split = len(strata[0][0])
+    strata = [
+        (ranks[:split].astype(float), *strata[0][1:]),
+        (ranks[split:].astype(float), *strata[1][1:]),
+    ]
+    skipping = copy.deepcopy(rng)
+    for _ in _drawn_chunks(*strata[0], drawn, skipping, most):
+        pass
+    probabilities = np.empty(len(drawn))
+    for (rows, a), (_, b) in zip(
+        _drawn_chunks(*strata[0], drawn, rng, most),
+        _drawn_chunks(*strata[1], drawn, skipping, most),
+        strict=True,
+    ):
+        probabilities[rows] = _improvement_probabilities(a, b, len(levels))
+    interval = _percentile_interval(probabilities)
     return _interval_columns("probability_of_improvement", point, interval), True
 
 
@@ -514,8 +748,8 @@ def _difference(pairs: pd.DataFrame, settings: BootstrapSettings, *names):
         return _interval_columns("mean_difference", point, None), True, False
     rng = _generator(settings, "difference", *names)
     drawn = _draw_layouts(len(counts), settings, rng)
-    resampled = _draw_runs(ordered, counts, offsets, drawn, rng).reshape(settings.reps, -1)
-    interval = _percentile_interval(_row_mean(resampled))
+    (means,) = _replicates(ordered, counts, offsets, drawn, rng, (_row_mean,))
+    interval = _percentile_interval(means)
     return _interval_columns("mean_difference", point, interval), True, True
 
 
@@ -636,9 +870,14 @@ def performance_profile(scores: pd.DataFrame, taus) -> pd.DataFrame:
 
 def plot_profile(profile: pd.DataFrame, path) -> None:
     """One panel per scheme: each method's fraction of runs within tau of the best, as steps."""
-    import matplotlib.pyplot as plt
-
     from studies.figures import save_figure
+
+    save_figure(_profile_figure(profile), Path(path))
+
+
+def _profile_figure(profile: pd.DataFrame):
+    """The figure of `plot_profile`."""
+    import matplotlib.pyplot as plt
 
     schemes = list(dict.fromkeys(profile["scheme"]))
     methods = list(dict.fromkeys(profile["method"]))
@@ -661,7 +900,7 @@ def plot_profile(profile: pd.DataFrame, path) -> None:
             ylim=(-0.02, 1.02),
         )
         axis.legend(fontsize=7, loc="lower right")
-    save_figure(figure, Path(path))
+    return figure
 
 
 # --- the tables of a study -----------------------------------------------------------------------
@@ -677,11 +916,9 @@ def paired_tables(runs: pd.DataFrame, settings: BootstrapSettings | None = None)
 
 
 def write_paired_tables(tables: PairedTables, out_dir) -> list[Path]:
-    """Write ``normalised.csv`` and ``paired.csv`` into `out_dir`, each atomically."""
+    """Write ``normalised.csv`` and ``paired.csv`` into `out_dir`, together (both or none)."""
     paths = [Path(out_dir) / "normalised.csv", Path(out_dir) / "paired.csv"]
-    write_csv(tables.normalised, paths[0])
-    write_csv(tables.paired, paths[1])
-    return paths
+    return write_csvs({paths[0]: tables.normalised, paths[1]: tables.paired})
 
 
 def _number(value: float) -> str:
@@ -733,15 +970,22 @@ def run_tables(
     """From a finished study's ``runs.csv``, nothing rerun: write ``summary.csv``,
     ``normalised.csv`` and ``paired.csv`` into `out_dir` (the study's directory by default)
     and print the summary table and the paired comparison of each scheme's leader."""
-    runs = read_runs(study_dir)
-    tables = paired_tables(runs, settings)
-    out = _output_dir(study_dir, out_dir)
-    summary = summarize_runs(runs)
-    write_csv(summary, out / "summary.csv")
-    paths = write_paired_tables(tables, out)
+    with reading_study(study_dir):
+        runs = read_runs(study_dir)
+        tables = paired_tables(runs, settings)
+        out = _output_dir(study_dir, out_dir)
+        summary = summarize_runs(runs)
+        # The three tables are one result: replaced together, or (an error) none of them.
+        paths = write_csvs(
+            {
+                out / "summary.csv": summary,
+                out / "normalised.csv": tables.normalised,
+                out / "paired.csv": tables.paired,
+            }
+        )
     echo(format_table(summary, tables.normalised))
     echo(format_paired(tables))
-    echo(f"wrote {out / 'summary.csv'}, {paths[0]} and {paths[1]}")
+    echo(f"wrote {paths[0]}, {paths[1]} and {paths[2]}")
     return tables
 
 
@@ -749,10 +993,17 @@ def run_profile(study_dir="results/compare", out_dir=None, tau_max=None, echo=pr
     """From a finished study's ``runs.csv``: the performance profile of each scheme, written
     as ``profile.csv`` (``scheme``, ``method``, ``tau``, ``fraction``) and ``profile.png``
     into `out_dir` (the study's directory by default)."""
-    scores = normalised_scores(read_runs(study_dir))
-    profile = performance_profile(scores, profile_taus(scores, tau_max))
-    out = _output_dir(study_dir, out_dir)
-    write_csv(profile, out / "profile.csv")
-    plot_profile(profile, out / "profile.png")
+    with reading_study(study_dir):
+        scores = normalised_scores(read_runs(study_dir))
+        profile = performance_profile(scores, profile_taus(scores, tau_max))
+        out = _output_dir(study_dir, out_dir)
+
+        # profile.csv and profile.png together: the figure is written (atomically) after the
+        # table's temporary file and before its rename, so an error leaves both as they were.
+        def figure() -> None:
+            with named_write(out / "profile.png"):
+                plot_profile(profile, out / "profile.png")
+
+        write_csvs({out / "profile.csv": profile}, last=figure)
     echo(f"wrote {out / 'profile.csv'} and {out / 'profile.png'}")
     return profile

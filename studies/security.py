@@ -16,6 +16,7 @@ reason its row gives, and the table has a row for each plan checked.
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -27,13 +28,67 @@ from model.rates import eve_actual_sinr, rate_bps, secrecy_rate_bps
 from model.scenario import Scenario
 from model.scenario_file import load_scenario
 from model.transition import secrecy_shortfall_bps, time_share
-from studies.grid import cell_file, read_cells
+from studies.grid import cell_file, read_cells, reading_study
 from studies.tables import write_csv
 
-__all__ = ["eavesdropper_positions", "insecure_fraction", "run_security"]
+__all__ = [
+    "MAX_SAMPLES",
+    "eavesdropper_positions",
+    "insecure_fraction",
+    "position_chunks",
+    "run_security",
+]
 
 # Positions of E evaluated together: bounds memory at (positions x slots x K x K) booleans.
 _CHUNK = 128
+# Uniform samples drawn together: bounds the memory of the positions whatever --samples is.
+_SAMPLES = 65_536
+# The most uniform samples a run accepts: each costs about 0.05 ms per plan (the paper's
+# scenario, one core: 10 million take some 9 minutes a plan, a compare has dozens of plans), so
+# more would run for days; refused up front, naming the limit.
+MAX_SAMPLES = 10_000_000
+
+
+def _fixed_points(scenario: Scenario) -> np.ndarray:
+    """The rim (64 points), the centre, each user's nearest and the jammer's farthest point."""
+    centre, radius = scenario.eve_centre, scenario.eve_radius_m
+    rim = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+    points = [centre + radius * np.stack([np.cos(rim), np.sin(rim)], axis=-1), centre[None, :]]
+    for toward, sign in [(user, 1.0) for user in scenario.users_xy] + [(scenario.jammer_xy, -1)]:
+        direction = toward - centre
+        length = np.hypot(*direction)
+        if length > 0.0:
+            points.append(centre + sign * radius * direction[None, :] / length)
+    return np.concatenate(points)
+
+
+def position_chunks(scenario: Scenario, rng: np.random.Generator, samples: int, chunk=_SAMPLES):
+    """`eavesdropper_positions` in pieces of at most `chunk` points, in the same order and with
+    the same numbers, so that memory does not grow with `samples`.
+
+    The radii of all samples are drawn before their angles (as `eavesdropper_positions` always
+    drew them); the angles' stream is the radii's, skipped `samples` draws ahead (one 64-bit
+    draw per uniform number). A generator that cannot skip ahead draws the radii in one piece.
+    """
+    centre, radius = scenario.eve_centre, scenario.eve_radius_m
+    angles = copy.deepcopy(rng)
+    try:
+        angles.bit_generator.advance(samples)
+        radii = rng
+    except AttributeError:  # no skip-ahead: draw everything, as before
+        radii = None
+    if radii is None:
+        r = radius * np.sqrt(rng.uniform(size=samples))
+        angle = rng.uniform(0.0, 2.0 * np.pi, size=samples)
+        yield centre + np.stack([r * np.cos(angle), r * np.sin(angle)], axis=-1)
+    else:
+        for start in range(0, samples, chunk):
+            size = min(chunk, samples - start)
+            r = radius * np.sqrt(radii.uniform(size=size))
+            angle = angles.uniform(0.0, 2.0 * np.pi, size=size)
+            yield centre + np.stack([r * np.cos(angle), r * np.sin(angle)], axis=-1)
+        rng.bit_generator.state = angles.bit_generator.state  # as if drawn in one piece
+    yield _fixed_points(scenario)
 
 
 def eavesdropper_positions(scenario: Scenario, rng: np.random.Generator, samples: int):
@@ -46,25 +101,41 @@ def eavesdropper_positions(scenario: Scenario, rng: np.random.Generator, samples
     numpy.ndarray
         (M, 2) horizontal positions. [m]
     """
-    centre, radius = scenario.eve_centre, scenario.eve_radius_m
-    r = radius * np.sqrt(rng.uniform(size=samples))
-    angle = rng.uniform(0.0, 2.0 * np.pi, size=samples)
-    rim = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
-    points = [
-        centre + np.stack([r * np.cos(angle), r * np.sin(angle)], axis=-1),
-        centre + radius * np.stack([np.cos(rim), np.sin(rim)], axis=-1),
-        centre[None, :],
-    ]
-    for toward, sign in [(user, 1.0) for user in scenario.users_xy] + [(scenario.jammer_xy, -1)]:
-        direction = toward - centre
-        length = np.hypot(*direction)
-        if length > 0.0:
-            points.append(centre + sign * radius * direction[None, :] / length)
-    return np.concatenate(points)
+    return np.concatenate(list(position_chunks(scenario, rng, samples)))
+
+
+def _insecure_counts(scenario: Scenario, plan: Plan, scheme: str, chunks):
+    """Transmissions of the plan, and per chunk of positions of E the insecure ones at each."""
+    flows = rollout(scenario, plan, scheme).flows
+    sending = flows.transmitting
+    count = int(sending.sum())
+    noma = scheme == "noma"
+    share = time_share(scheme, scenario.num_users)
+
+    def per_position():
+        for points in chunks:
+            for start in range(0, len(points), _CHUNK):
+                chunk = np.asarray(points[start : start + _CHUNK])[:, None, :]
+                if count == 0:
+                    yield np.zeros(len(chunk), dtype=np.int64)
+                    continue
+                at_eve = rate_bps(
+                    eve_actual_sinr(scenario, chunk, flows.tx_power_w, noma=noma),
+                    scenario.bandwidth_hz,
+                    share,
+                )
+                secrecy = secrecy_rate_bps(flows.rate_at_uav_bps, at_eve)
+                insecure = (secrecy_shortfall_bps(secrecy, scenario) > 0.0) & sending
+                yield insecure.sum(axis=(1, 2))
+
+    return count, per_position()
 
 
 def insecure_fraction(scenario: Scenario, plan: Plan, scheme: str, eve_xy_m):
     """How often the plan's transmissions fall below R^sec_min at actual positions of E.
+
+    `eve_xy_m` is an (M, 2) array of positions, or an iterable of such arrays
+    (`position_chunks`), which are evaluated one after the other: memory does not grow with M.
 
     Returns
     -------
@@ -72,26 +143,16 @@ def insecure_fraction(scenario: Scenario, plan: Plan, scheme: str, eve_xy_m):
         Transmissions in the plan; the fraction of (transmission, position) pairs whose actual
         secrecy rate is below R^sec_min; the largest such fraction at a single position.
     """
-    flows = rollout(scenario, plan, scheme).flows
-    sending = flows.transmitting
-    count = int(sending.sum())
+    chunks = [eve_xy_m] if isinstance(eve_xy_m, np.ndarray) else eve_xy_m
+    count, below_per_position = _insecure_counts(scenario, plan, scheme, chunks)
     if count == 0:
         return 0, 0.0, 0.0
-    noma = scheme == "noma"
-    share = time_share(scheme, scenario.num_users)
-    below_per_position = []
-    for start in range(0, len(eve_xy_m), _CHUNK):
-        chunk = np.asarray(eve_xy_m[start : start + _CHUNK])[:, None, :]
-        at_eve = rate_bps(
-            eve_actual_sinr(scenario, chunk, flows.tx_power_w, noma=noma),
-            scenario.bandwidth_hz,
-            share,
-        )
-        secrecy = secrecy_rate_bps(flows.rate_at_uav_bps, at_eve)
-        insecure = (secrecy_shortfall_bps(secrecy, scenario) > 0.0) & sending
-        below_per_position.append(insecure.sum(axis=(1, 2)))
-    below = np.concatenate(below_per_position)
-    return count, float(below.sum() / (count * below.size)), float(below.max() / count)
+    total, positions, worst = 0, 0, 0
+    for below in below_per_position:
+        total += int(below.sum())
+        positions += below.size
+        worst = max(worst, int(below.max()))
+    return count, float(total / (count * positions)), float(worst / count)
 
 
 def run_security(
@@ -113,12 +174,35 @@ def run_security(
     seed : int
         Seed of the samples.
     """
+    if not isinstance(samples, int) or not 1 <= samples <= MAX_SAMPLES:
+        raise ValueError(
+            f"samples = {samples!r} is not allowed: an integer from 1 to {MAX_SAMPLES} (each "
+            "sample is checked against every transmission of every plan)"
+        )
     study = Path(study_dir)
     if not (study / "scenario.toml").exists():
         raise ValueError(f"{study} is not a study directory (no scenario.toml); run a study first")
+    with reading_study(study):
+        table, without_plan = _check_plans(study, samples, seed)
+        for line in without_plan:
+            echo(f"not checked (the method handed over no plan): {line}")
+        target = Path(study if out_dir is None else out_dir) / "security.csv"
+        write_csv(table, target)
+    echo(table.to_string(index=False))
+    echo(f"wrote {target}")
+    return table
+
+
+def _check_plans(study: Path, samples: int, seed: int) -> tuple[pd.DataFrame, list[str]]:
+    """The table of `run_security` and the cells without a plan, or ValueError naming every
+    cell that cannot be checked and what makes it checkable again."""
     base = load_scenario(study / "scenario.toml")
     finished, broken = read_cells(study)
-    unchecked = [f"{path}: {problem}" for path, problem in broken]
+    # A broken cell file (its plan cut short or emptied included) is not finished: running the
+    # study again recomputes it. A plan file that is whole but not a plan of its cell (edited by
+    # hand) passes that check, so only deleting its cell makes a rerun recompute it.
+    recompute = [f"{path}: {problem}" for path, problem in broken]
+    delete = []
     rows, without_plan = [], []
     for cell, record in finished:
         stored = record["row"]
@@ -131,36 +215,40 @@ def run_security(
         try:
             plan = Plan.from_csv(plan_path, scenario)
         except (PlanError, OSError, UnicodeDecodeError) as error:
-            unchecked.append(f"{plan_path}: cannot be read as a plan ({error})")
+            delete.append(
+                f"{plan_path}: cannot be read as a plan ({error}); delete "
+                f"{cell_file(study, cell, 'json')} so that the study recomputes it"
+            )
             continue
-        positions = eavesdropper_positions(scenario, np.random.default_rng(seed), samples)
-        count, fraction, worst = insecure_fraction(scenario, plan, cell.judged_scheme, positions)
+        chunks = position_chunks(scenario, np.random.default_rng(seed), samples)
+        positions = samples + len(_fixed_points(scenario))
+        count, fraction, worst = insecure_fraction(scenario, plan, cell.judged_scheme, chunks)
         rows.append(
             {
                 **cell.describe(),
                 "transmissions": count,
-                "eve_positions": len(positions),
+                "eve_positions": positions,
                 "model_secrecy_violations": stored["violations_secrecy"],
                 "insecure_fraction": fraction,
                 "worst_position_insecure_fraction": worst,
             }
         )
-    if unchecked:
+    if recompute or delete:
+        advice = []
+        if recompute:
+            advice.append(
+                "run the study that made it again (same command and --out) to recompute the "
+                "broken cells"
+            )
+        if delete:
+            advice.append("delete the cells named, then run that study again")
         raise ValueError(
-            f"{study}: {len(unchecked)} cell(s) cannot be checked, so the table would be "
-            "incomplete; run the study that made it again (same command and --out) to recompute "
-            "them:\n  " + "\n  ".join(unchecked)
+            f"{study}: {len(recompute) + len(delete)} cell(s) cannot be checked, so the table "
+            f"would be incomplete; {'; '.join(advice)}:\n  " + "\n  ".join(recompute + delete)
         )
     if not rows:
         raise ValueError(
             f"{study} holds no finished cell with a plan (cells/*.plan.csv): nothing to check; "
             "point --study at a study directory such as results/compare"
         )
-    for line in without_plan:
-        echo(f"not checked (the method handed over no plan): {line}")
-    table = pd.DataFrame(rows)
-    target = Path(study if out_dir is None else out_dir) / "security.csv"
-    write_csv(table, target)
-    echo(table.to_string(index=False))
-    echo(f"wrote {target}")
-    return table
+    return pd.DataFrame(rows), without_plan

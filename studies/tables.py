@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from model.atomic import atomic_path
+from studies.files import write_together
 
-__all__ = ["format_table", "summarize_runs", "write_csv"]
+__all__ = ["format_table", "summarize_runs", "write_csv", "write_csvs"]
 
 SUMMARY_METRICS = (
     "cost",
@@ -25,9 +25,20 @@ SUMMARY_METRICS = (
 
 
 def write_csv(table: pd.DataFrame, path) -> None:
-    """Write a table as CSV in one rename: readers never see half a file."""
-    with atomic_path(path) as temporary:
-        table.to_csv(temporary, index=False)
+    """Write a table as CSV in one rename: readers never see half a file; an error names
+    `path`."""
+    write_csvs({path: table})
+
+
+def write_csvs(tables, last=None) -> list:
+    """Write several tables (``{path: DataFrame}``) together, and `last` (a function that
+    writes one more file atomically) before they are renamed (`studies.files.write_together`):
+    all are replaced, or on an error none is and the error names the file."""
+    writers = {
+        path: (lambda temporary, table=table: table.to_csv(temporary, index=False))
+        for path, table in tables.items()
+    }
+    return write_together(writers, last)
 
 
 def _interval(values: np.ndarray) -> tuple[float, float, float, float]:
@@ -70,7 +81,9 @@ def summarize_runs(runs: pd.DataFrame, group=("method", "scheme")) -> pd.DataFra
         row["feasible_runs"] = int(members["feasible"].astype(bool).sum())
         row["no_plan_runs"] = _no_plan_count(members)
         for metric in SUMMARY_METRICS:
-            mean, std, low, high = _interval(members[metric].to_numpy(dtype=float))
+            # A runs.csv of an older study may lack a metric: its statistics are empty.
+            values = members[metric] if metric in members else pd.Series(math.nan, members.index)
+            mean, std, low, high = _interval(values.to_numpy(dtype=float))
             row[f"{metric}_mean"] = mean
             row[f"{metric}_std"] = std
             row[f"{metric}_ci95_low"] = low

@@ -12,6 +12,7 @@ from typing import ClassVar
 
 import pytest
 
+from model import processes
 from model.scenario import Scenario, with_random_users
 from studies import grid
 from studies.grid import Cell, CellResult, StudyConfigError, prepare_study_dir, run_grid
@@ -208,16 +209,16 @@ def test_a_worker_sets_one_thread_for_numpy_and_torch(monkeypatch):
 
 
 def test_the_process_ids_a_lock_may_name(tmp_path):
-    assert grid._pid_runs(os.getpid())
-    assert not grid._pid_runs(2**70)  # no such pid: os.kill overflows
+    assert processes.process_runs(os.getpid())
+    assert not processes.process_runs(2**70)  # no such pid: os.kill overflows
     handle = os.open(tmp_path / "lock", os.O_RDWR | os.O_CREAT)
     try:
-        assert grid._read_pid(handle) is None
+        assert processes._read_pid(handle) is None
         os.write(handle, b"1234\n")
-        assert grid._read_pid(handle) == 1234
+        assert processes._read_pid(handle) == 1234
         os.lseek(handle, 0, os.SEEK_SET)
         os.write(handle, b"12x4\n")
-        assert grid._read_pid(handle) is None
+        assert processes._read_pid(handle) is None
     finally:
         os.close(handle)
 
@@ -373,19 +374,19 @@ def test_run_study_passes_the_config_and_the_execution_settings(tmp_path, scenar
 def test_a_lock_holder_is_asked_with_signal_0_only(monkeypatch):
     sent = []
     monkeypatch.setattr(os, "kill", lambda pid, signal: sent.append((pid, signal)))
-    assert grid._pid_runs(4321) and sent == [(4321, 0)]
+    assert processes.process_runs(4321) and sent == [(4321, 0)]
 
     def refuse(pid, signal):
         raise PermissionError  # another user's process: it runs
 
     monkeypatch.setattr(os, "kill", refuse)
-    assert grid._pid_runs(4321)
+    assert processes.process_runs(4321)
 
     def gone(pid, signal):
         raise ProcessLookupError
 
     monkeypatch.setattr(os, "kill", gone)
-    assert not grid._pid_runs(4321)
+    assert not processes.process_runs(4321)
 
 
 def test_a_worker_without_torch_still_starts(monkeypatch):
@@ -505,10 +506,10 @@ def test_a_lock_file_that_is_not_a_pid_names_no_holder(tmp_path):
     handle = os.open(tmp_path / "lock", os.O_RDWR | os.O_CREAT)
     try:
         os.write(handle, b"\xff12\n")  # not ASCII: no pid, and no crash
-        assert grid._read_pid(handle) is None
+        assert processes._read_pid(handle) is None
         # One pid, then padding: only the first 64 bytes are read, a pid's length many times.
         os.lseek(handle, 0, os.SEEK_SET)
         os.write(handle, b"7" + b" " * 63 + b"9")
-        assert grid._read_pid(handle) == 7
+        assert processes._read_pid(handle) == 7
     finally:
         os.close(handle)

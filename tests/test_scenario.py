@@ -66,14 +66,14 @@ def test_paper_layout_tells_fig5_story(scenario):
         ({"slot_s": float("inf")}, "'slot_s' = inf is not finite"),
         ({"energy_weight": 1.5}, "'energy_weight' = 1.5 is out of range; allowed: [0.0, 1.0]"),
         ({"num_users": 2.5}, "'num_users' = 2.5 is not an integer"),
-        ({"carrier_hz": "2 GHz"}, "'carrier_hz' = '2 GHz' is not a number"),
+        ({"carrier_hz": "2 GHz"}, "'carrier_hz' = \"2 GHz\" is not a number"),  # as TOML writes it
         ({"num_users": 4}, "'users_xy_m' has 5 positions but 'num_users' = 4"),
         ({"users_xy_m": [[1.0, 2.0]] * 4 + [[600.0, 1.0]]}, "user 5 at [600.0, 1.0] lies outside"),
         ({"users_xy_m": [[1.0, 2.0, 3.0]] * 5}, "user 1 = [1.0, 2.0, 3.0] is not an [x, y] pair"),
         ({"uav_start_m": (0.0, 250.0, 90.0)}, "'uav_start_m' has altitude 90.0 m outside"),
         ({"uav_start_m": (-50.0, 250.0, 100.0)}, "[-50.0, 250.0, 100.0] lies outside the area"),
         ({"uav_start_m": (290.0, 150.0, 110.0)}, "closer than 'min_eve_distance_m' = 20.0 m"),
-        ({"jammer_xy_m": (1.0, 2.0, 3.0)}, "'jammer_xy_m' = (1.0, 2.0, 3.0) must be a list of 2"),
+        ({"jammer_xy_m": (1.0, 2.0, 3.0)}, "'jammer_xy_m' = [1.0, 2.0, 3.0] must be a list of 2"),
     ],
 )
 def test_bad_scenarios_are_rejected_with_field_value_and_range(scenario, change, message):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from model.atomic import OutputError, atomic_path, check_outputs
+from model.atomic import OutputError, atomic_path, atomic_paths, check_outputs
 from model.evaluate import Evaluation, evaluate
 from model.plan import Plan, PlanError
 from model.scenario import Scenario, ScenarioError, with_random_users
@@ -22,11 +22,19 @@ from studies.methods import PRESET_NAMES, method_names
 
 class OutputPath(click.Path):
     """``click.Path`` for something a command writes: an empty path is refused (click would
-    take it for the current directory)."""
+    take it for the current directory), and so is a file's path ending in ``/`` (a pathlib
+    Path drops the slash, so ``-o newdir/sub/`` would write a file named ``sub``)."""
 
     def convert(self, value, param, ctx):
         if isinstance(value, str) and value == "":
             self.fail("the path is empty", param, ctx)
+        if isinstance(value, str) and not self.dir_okay and value.endswith(("/", os.sep)):
+            self.fail(
+                f"{value!r} ends in '/', which names a directory; this option writes a file: "
+                "give its file name",
+                param,
+                ctx,
+            )
         return super().convert(value, param, ctx)
 
 
@@ -59,6 +67,36 @@ NUM_ENVS_OPTION = click.option(
     help="Environments stepped side by side, one update per step of all (needs the safety "
     "layer; 1 is the paper's loop).",
 )
+
+
+FORCE_OPTION = click.option(
+    "--force",
+    is_flag=True,
+    help="Start the run in --out over, replacing the run it holds (checkpoint, policies, logs).",
+)
+
+
+def check_run_out(out: Path, resume: bool, force: bool) -> None:
+    """A training command's --out, before any work: never a study directory, and a directory
+    holding a run only with --resume (continue it) or --force (start it over)."""
+    from drl.runs import existing_run_files, is_study_dir
+
+    if resume and force:
+        raise click.UsageError("--resume and --force exclude each other: continue the run, or "
+                               "start it over")  # fmt: skip
+    if is_study_dir(out):  # even with --force: a study is no run to start over
+        raise click.BadParameter(
+            f"{out} is a study directory (`uavmec study`'s --out); training there would "
+            "replace its config.json and scenario.toml: choose another --out for the run",
+            param_hint="'--out'",
+        )
+    found = existing_run_files(out)
+    if found and not (resume or force):
+        raise click.BadParameter(
+            f"{out} holds a run ({', '.join(found)}); continue it with --resume, start it over "
+            "with --force, or choose another --out",
+            param_hint="'--out'",
+        )
 
 
 def read_scenario(scenario_file: Path | None) -> Scenario:
@@ -105,7 +143,10 @@ def writing(path):
     except OSError as error:
         if error.strerror is None:  # the project's own message (a file that exists, say)
             raise click.ClickException(str(error)) from None
-        raise click.ClickException(f"cannot write {path}: {error.strerror}") from None
+        # atomic_path names the file it was writing (one of several, with atomic_paths).
+        raise click.ClickException(
+            f"cannot write {error.filename or path}: {error.strerror}"
+        ) from None
 
 
 @click.group()
@@ -351,10 +392,24 @@ def study_options(default_out: str):
     return decorate
 
 
+def _refuse_training_run(option: str, path) -> None:
+    """A study never writes into a training run's directory (its checkpoint and config.json
+    would sit beside cells of another kind, and `train --resume` would misread them)."""
+    from studies.grid import is_training_run_dir
+
+    if path is not None and is_training_run_dir(path):
+        raise click.BadParameter(
+            f"{path} is a training run's directory (it holds its checkpoint and config.json); "
+            "choose another directory for the study",
+            param_hint=f"'{option}'",
+        )
+
+
 def _run_study(function, **kwargs) -> None:
     from studies.grid import StudyConfigError
 
     check_paths(directories=[("--out", kwargs.get("out_dir"))])
+    _refuse_training_run("--out", kwargs.get("out_dir"))
     try:
         function(**kwargs, echo=click.echo)
     except (StudyConfigError, ScenarioError, ValueError, RuntimeError) as error:
@@ -546,8 +601,15 @@ def _study_out_option(what: str):
 @_study_out_option("security.csv goes")
 def study_security(study_dir, samples, seed, out_dir) -> None:
     """Fraction of transmissions below R_min at actual eavesdropper positions, per plan."""
-    from studies.security import run_security
+    from studies.security import MAX_SAMPLES, run_security
 
+    if samples > MAX_SAMPLES:
+        raise click.BadParameter(
+            f"{samples} is more than {MAX_SAMPLES}, the most a check takes (each sample is "
+            "checked against every transmission of every plan: more would run for days)",
+            param_hint="'--samples'",
+        )
+    _refuse_training_run("--out", study_dir if out_dir is None else out_dir)
     _run_study(run_security, study_dir=study_dir, out_dir=out_dir, samples=samples, seed=seed)
 
 
@@ -582,6 +644,7 @@ def study_tables(study_dir, out_dir, seed, reps, resample) -> None:
     from studies.paired import BootstrapSettings, run_tables
 
     check_paths(directories=[("--out", study_dir if out_dir is None else out_dir)])
+    _refuse_training_run("--out", study_dir if out_dir is None else out_dir)
     settings = BootstrapSettings(reps=reps, seed=seed, resample=resample)
     _run_study(run_tables, study_dir=study_dir, out_dir=out_dir, settings=settings)
 
@@ -601,6 +664,7 @@ def study_profile(study_dir, out_dir, tau_max) -> None:
     from studies.paired import run_profile
 
     check_paths(directories=[("--out", study_dir if out_dir is None else out_dir)])
+    _refuse_training_run("--out", study_dir if out_dir is None else out_dir)
     _run_study(run_profile, study_dir=study_dir, out_dir=out_dir, tau_max=tau_max)
 
 
@@ -700,6 +764,7 @@ def general() -> None:
               help="Adam's peak learning rate (default: CloneConfig's).")  # fmt: skip
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@FORCE_OPTION
 @click.option(
     "--threads",
     type=click.IntRange(min=1),
@@ -707,17 +772,20 @@ def general() -> None:
     show_default=True,
     help="Torch CPU threads (the log is reproducible per thread count).",
 )
-def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, resume, threads):
+def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, resume, force,
+                  threads):  # fmt: skip
     """Clone SCA/BCD's actions into one policy for any layout; print its validation flights."""
     import dataclasses
 
     import torch
 
     from drl.general import CloneConfig, clone
+    from drl.runs import RunInUseError
     from studies.dataset import load_dataset
 
     torch.set_num_threads(threads)
     check_paths(directories=[("--out", out_dir)])
+    check_run_out(out_dir, resume, force)
     config = CloneConfig(seed=seed)
     if epochs is not None:
         config = dataclasses.replace(config, epochs=epochs)
@@ -727,8 +795,8 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
         config = dataclasses.replace(config, lr=lr)
     try:
         data = load_dataset(dataset_dir)
-        clone(data, config, out_dir, resume=resume)
-    except (FileExistsError, FileNotFoundError, ValueError) as error:
+        clone(data, config, out_dir, resume=resume, overwrite=force)
+    except (FileExistsError, FileNotFoundError, ValueError, RunInUseError) as error:
         raise click.ClickException(str(error)) from None
     except OSError as error:
         raise click.ClickException(os_message(error)) from None
@@ -756,23 +824,26 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
               help="DDPG episodes on fresh random layouts (default: FINE_TUNING's).")  # fmt: skip
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@FORCE_OPTION
 @NUM_ENVS_OPTION
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
               help="Torch CPU threads (the log is reproducible per thread count).")  # fmt: skip
-def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, num_envs, device,
-                     threads):  # fmt: skip
+def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, force, num_envs,
+                     device, threads):  # fmt: skip
     """Fine-tune a general policy (or learn one from scratch) by DDPG under the safety layer on
     fresh random layouts, keeping the checkpoint cheapest on the validation layouts."""
     import torch
 
     from drl import TrainingDivergedError, train
     from drl.general import fine_tuning_config
+    from drl.runs import RunInUseError
 
     if device == "cuda" and not torch.cuda.is_available():
         raise click.ClickException("--device cuda: no CUDA device is available here")
     torch.set_num_threads(threads)
     check_paths(directories=[("--out", out_dir)])
+    check_run_out(out_dir, resume, force)
     changes = {"seed": seed, "device": device, "num_envs": num_envs}
     if episodes is not None:
         changes["episodes"] = episodes
@@ -784,12 +855,48 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, num_e
             initial = load_agent(policy_path)
             scenario, scheme = initial.scenario, initial.scheme
         config = fine_tuning_config(policy_path, **changes)
-        run = train(scenario, scheme, config, out_dir, resume=resume)
-    except (FileExistsError, FileNotFoundError, ValueError, TrainingDivergedError) as error:
+        run = train(scenario, scheme, config, out_dir, resume=resume, overwrite=force)
+    except (
+        FileExistsError,
+        FileNotFoundError,
+        ValueError,
+        TrainingDivergedError,
+        RunInUseError,
+    ) as error:
         raise click.ClickException(str(error)) from None
     except OSError as error:
         raise click.ClickException(os_message(error)) from None
     click.echo(f"{run.episodes} episodes ({run.steps} steps) in {out_dir}")
+
+
+def _new_run_dir(scheme: str, seed: int) -> Path:
+    """The default --out of `uavmec train`: uavmec-runs/ddpg-SCHEME-seedS-<UTC start>, with -2,
+    -3, ... appended if taken; never a shipped run's directory, which `ddpg-shipped` loads."""
+    import datetime
+
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+    base = Path("uavmec-runs") / f"ddpg-{scheme}-seed{seed}-{stamp}"
+    candidate, number = base, 1
+    while os.path.lexists(candidate):
+        number += 1
+        candidate = base.with_name(f"{base.name}-{number}")
+    return candidate
+
+
+def _check_train_options(changes: dict, from_run=None) -> None:
+    """Refuse, in the options' words, what DDPGConfig refuses in its fields' (`from_run`: the
+    config of the run --resume continues, whose settings the options did not give)."""
+    where = " (the run in --out was trained so)" if from_run is not None else ""
+    if changes["shield"] != "safe" and changes["reward_shaping"]:
+        raise click.UsageError(
+            f"--shaping needs --shield safe (the shaping's potential is the safety layer's local "
+            f"cost); --shield is {changes['shield']}{where}: drop --shaping or give --no-shaping"
+        )
+    if changes["shield"] != "safe" and changes["num_envs"] > 1:
+        raise click.UsageError(
+            f"--num-envs {changes['num_envs']} needs --shield safe (the vectorised environment "
+            f"is the safety layer's batch); --shield is {changes['shield']}{where}"
+        )
 
 
 @main.command("train")
@@ -813,9 +920,13 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, num_e
     "out_dir",
     type=OutputPath(file_okay=False, path_type=Path),
     default=None,
-    help="Run directory: checkpoint.pt, policy.pt, log.csv (default: runs/ddpg-SCHEME-seedS).",
+    help="Run directory: checkpoint.pt, policy.pt, log.csv. Default: a new one, "
+    "uavmec-runs/ddpg-SCHEME-seedS-YYYYMMDDTHHMMSSZ in the current directory (the start time "
+    "in UTC; -2, -3, ... appended if taken). A directory holding a run is refused unless "
+    "--resume or --force.",
 )
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@FORCE_OPTION
 @click.option(
     "--shield",
     type=click.Choice(["safe", "none"]),
@@ -846,6 +957,7 @@ def train_command(
     seed: int,
     out_dir: Path | None,
     resume: bool,
+    force: bool,
     shield: str,
     shaping: bool | None,
     num_envs: int,
@@ -854,7 +966,9 @@ def train_command(
 ) -> None:
     """Train the DDPG-based TDRA agent (Section III); print its greedy plan's evaluation.
 
-    With --resume the run's own scenario, scheme and seed are used unless given.
+    With --resume the run's own scenario, scheme and seed are used unless given. Without --out
+    the run goes to a new directory of its own under ./uavmec-runs/ (see --out): never into the
+    shipped runs/ that `ddpg-shipped` loads.
     """
     import dataclasses
 
@@ -868,13 +982,20 @@ def train_command(
         run_settings,
         train,
     )
+    from drl.runs import RunInUseError
 
+    if resume and force:
+        raise click.UsageError("--resume and --force exclude each other: continue the run, or "
+                               "start it over")  # fmt: skip
+    if resume and out_dir is None:
+        raise click.UsageError("--resume needs --out, the run directory to continue")
     if device == "cuda" and not torch.cuda.is_available():
         raise click.ClickException("--device cuda: no CUDA device is available here")
     if threads is not None:
         torch.set_num_threads(threads)
-    out = out_dir if out_dir is not None else Path(f"runs/ddpg-{scheme}-seed{seed}")
+    out = out_dir if out_dir is not None else _new_run_dir(scheme, seed)
     check_paths(directories=[("--out", out)])
+    check_run_out(out, resume, force)
     given = {
         name: context.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
         for name in ("scheme", "seed", "shield", "num_envs")
@@ -884,31 +1005,40 @@ def train_command(
             run_scenario, run_scheme, config = run_settings(out)
             resolved = run_scenario if scenario_file is None else read_scenario(scenario_file)
             scheme = scheme if given["scheme"] else run_scheme
-            config = dataclasses.replace(
-                config,
-                episodes=config.episodes if episodes is None else episodes,
-                seed=seed if given["seed"] else config.seed,
-                shield=shield if given["shield"] else config.shield,
-                reward_shaping=config.reward_shaping if shaping is None else shaping,
-                num_envs=num_envs if given["num_envs"] else config.num_envs,
-                device=device,
-            )
+            changes = {
+                "episodes": config.episodes if episodes is None else episodes,
+                "seed": seed if given["seed"] else config.seed,
+                "shield": shield if given["shield"] else config.shield,
+                "reward_shaping": config.reward_shaping if shaping is None else shaping,
+                "num_envs": num_envs if given["num_envs"] else config.num_envs,
+                "device": device,
+            }
+            _check_train_options(changes, from_run=config)
+            config = dataclasses.replace(config, **changes)
         else:
             resolved = read_scenario(scenario_file)
-            config = DDPGConfig(
-                episodes=DDPGConfig().episodes if episodes is None else episodes,
-                seed=seed,
-                shield=shield,
-                reward_shaping=(
+            changes = {
+                "episodes": DDPGConfig().episodes if episodes is None else episodes,
+                "seed": seed,
+                "shield": shield,
+                "reward_shaping": (
                     (shield == "safe" and DDPGConfig().reward_shaping)
                     if shaping is None
                     else shaping
                 ),
-                num_envs=num_envs,
-                device=device,
-            )
-        run = train(resolved, scheme, config, out, resume=resume)
-    except (TrainingDivergedError, FileExistsError, FileNotFoundError, ValueError) as error:
+                "num_envs": num_envs,
+                "device": device,
+            }
+            _check_train_options(changes)
+            config = DDPGConfig(**changes)
+        run = train(resolved, scheme, config, out, resume=resume, overwrite=force)
+    except (
+        TrainingDivergedError,
+        RunInUseError,
+        FileExistsError,
+        FileNotFoundError,
+        ValueError,
+    ) as error:
         raise click.ClickException(str(error)) from None
     except OSError as error:
         raise click.ClickException(os_message(error)) from None
@@ -919,7 +1049,7 @@ def train_command(
     plan = greedy_plan(run.agent)
     click.echo(format_evaluation(evaluate(resolved, plan, scheme), resolved, "greedy policy"))
     if run.best_policy_path.exists():
-        best = load_agent(run.best_policy_path)
+        best = load_agent(run.best_policy_path, check_manifest=False)  # just written
         plan = greedy_plan(best)
         click.echo(
             format_evaluation(
@@ -1139,10 +1269,17 @@ def optimize_command(
     finally:
         progress.removeHandler(handler)
         progress.setLevel(level)
-    _write_plan(result.plan, output)
+    # The plan and its history are replaced together: Ctrl-C or a full disk while either is
+    # written leaves both files as they were.
+    outputs = [output] if history_file is None else [output, history_file]
+    with writing(output), atomic_paths(*outputs) as temporaries:
+        with writing(output):
+            result.plan.to_csv(temporaries[0])
+        if history_file is not None:
+            with writing(history_file):
+                result.write_history(temporaries[1])
+    click.echo(f"wrote {output} ({result.plan.num_slots} slots)")
     if history_file is not None:
-        with writing(history_file):
-            result.write_history(history_file)
         click.echo(f"wrote {history_file} ({len(result.history)} records)")
     timings = result.timings
     for outcome in result.starts:

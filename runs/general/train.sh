@@ -19,6 +19,8 @@ uavmec dataset build --layouts "${layouts}" --scheme "${scheme}" --out "${data}"
 resume=()
 if [[ -f "${out}/checkpoint.pt" ]]; then
     resume=(--resume)
+elif [[ -e "${out}/policy.pt" ]]; then
+    resume=(--force)  # a run without its checkpoint starts over, deliberately
 fi
 # NOMA at a peak learning rate of 1e-3 (best validation cost / SCA/BCD 1.104, against 1.120 at
 # CloneConfig's 3e-4); TDMA at 3e-4 (at 1e-3 its output sigmoids saturate and it never learns).
@@ -29,3 +31,4 @@ fi
 uavmec general train --dataset "${data}" --out "${out}" --threads 1 "${lr[@]}" "${resume[@]}"
 cp "${data}/dataset.json" "${out}/dataset.json"
 printf 'runs/general/train.sh %s %s\n' "${scheme}" "${layouts}" > "${out}/command.txt"
+echo "retrained shipped files: record their new checksums in runs/SHA256SUMS (cd runs && sha256sum PATHS), or ddpg-shipped refuses them"

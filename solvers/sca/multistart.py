@@ -15,10 +15,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import multiprocessing
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 
 from model.plan import Plan
+from model.processes import end_with_parent
 from solvers.baselines import InfeasiblePlanError, NoFeasiblePlanError, serial_plan
 from solvers.bound import lower_bound
 from solvers.sca.records import SCAResult, StartOutcome
@@ -94,7 +96,13 @@ def optimize_from_starts(
     jobs = [(scenario, scheme, settings, name, plan, order) for name, plan in candidates]
     if workers > 1 and len(jobs) > 1:
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context) as pool:
+        # Workers end with this process, however it ends (SIGKILL included).
+        with ProcessPoolExecutor(
+            min(workers, len(jobs)),
+            mp_context=context,
+            initializer=end_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             solved = list(pool.map(_solve, *zip(*jobs, strict=True)))
     else:
         solved = [_solve(*job) for job in jobs]
