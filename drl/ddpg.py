@@ -88,13 +88,13 @@ class DDPGConfig:
     replay_action: str = "proposed"
     """What the replay buffer stores as a(n) under the layer: "proposed", the actor's action
     (the layer is then part of the environment the critic learns), or "executed", the action
-    the layer played (see the README's "Learning under the layer")."""
+    the layer played (see docs/drl.md, "Learning under the layer")."""
     intervention_penalty: float = 0.0
     """Reward charged per change the layer makes (a user raised or silenced, a step moved)."""
     reward_shaping: bool | None = None
     """Under the layer, shape the reward by the potential -(the cost of finishing locally),
     discounted by `gamma` (`drl.env.UavMecEnv`'s `shaping_discount`; chosen, not the paper's:
-    see the README's "Learning under the layer"). None: on with the layer, off without it."""
+    see docs/drl.md, "Learning under the layer"). None: on with the layer, off without it."""
     actor: str = "mlp"
     """The actor's architecture (`drl.networks.ACTORS`): "mlp", the paper's, or "user-set", a
     network equivariant in the users for the general observation (`UserSetActor`)."""
@@ -297,7 +297,7 @@ class DDPGAgent:
         """
         c = self.config
         with flush_denormals():
-            # Critic: minimise L = mean_i (y_i - Q(s_i, a_i))^2 (eq. (loss)) with the target
+            # Critic: minimise L = mean_i (y_i - Q(s_i, a_i))^2 (eq. (38) (loss)) with the target
             # y_i = r_i + beta Q'(s_{i+1}, mu'(s_{i+1})), not bootstrapped past a terminal state.
             with torch.no_grad():
                 next_actions = self.actor_target(batch.next_observations)
@@ -315,7 +315,7 @@ class DDPGAgent:
             critic_loss.backward()
             self.critic_optimizer.step()
 
-            # Actor: ascend J = mean_i Q(s_i, mu(s_i)) (eq. (policygradient)): the gradient is
+            # Actor: ascend J = mean_i Q(s_i, mu(s_i)) (eq. (37) (policygradient)): the gradient is
             # dQ/da at a = mu(s), passed back through the actor. The critic's own weights get
             # no gradient here.
             with frozen(self.critic):
@@ -333,7 +333,7 @@ class DDPGAgent:
                 actor_loss.backward()
                 self.actor_optimizer.step()
 
-            # Targets: eq. (target critic weight) and (target actor weight).
+            # Targets: eqs. (40a) (target critic weight) and (40b) (target actor weight).
             polyak_update(self.critic.parameters(), self.critic_target.parameters(), c.tau)
             if self.critic2 is not None:
                 polyak_update(self.critic2.parameters(), self.critic2_target.parameters(), c.tau)

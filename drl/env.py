@@ -64,9 +64,9 @@ SHIELDS = ("safe", "none")
 # for other scenarios and the way to get short episodes.
 DEFAULT_MAX_SLOTS = 400
 
-# MODEL.md rule 2: a sigmoid never gives exactly 0, so a power action below this fraction of the
-# range (p_k < 0.1 P_max = 10 mW at the defaults) is silence, p_k = 0. A user 100 m below the UAV
-# still reaches ~10 Mbit/s at 10 mW, so the dead zone costs the policy no useful power level.
+# docs/model.md rule 2: a sigmoid never gives exactly 0, so a power action below this fraction of
+# the range (p_k < 0.1 P_max = 10 mW at the defaults) is silence, p_k = 0. A user 100 m below the
+# UAV still reaches ~10 Mbit/s at 10 mW, so the dead zone costs the policy no useful power level.
 SILENCE_THRESHOLD = 0.1
 
 # Section III's dimension expansion: q_S = (x, y, z) is repeated cyclically to 8 entries
@@ -302,26 +302,26 @@ class UavMecEnv(gym.Env):
     (a - t) / (1 - t) P_max instead of a P_max: every power in (0, P_max] then has an action, so
     an expert's plan replays exactly, and silence keeps a dead zone of width t.
 
-    The UAV moves by eq. (x0)-(z0) (`model.geometry.spherical_step_m`) and is then projected onto
-    its flight box [0, X_max] x [0, Y_max] x [Z_min, Z_max]: a step that would leave the altitude
-    range or the area stops at its boundary. The projection never lengthens the step, so the
-    speed bound still holds; every slot in which it moved the UAV is flagged in `info`
+    The UAV moves by eq. (27) (x0)-(z0) (`model.geometry.spherical_step_m`) and is then projected
+    onto its flight box [0, X_max] x [0, Y_max] x [Z_min, Z_max]: a step that would leave the
+    altitude range or the area stops at its boundary. The projection never lengthens the step, so
+    the speed bound still holds; every slot in which it moved the UAV is flagged in `info`
     (`clipped_altitude`, `clipped_area`). An action outside [0, 1] is clipped first.
 
     ## Reward, r(n) = r_off(n) + r_p(n) - U_c(n) with Table IV's constants
 
     - r_off = kappa_f sum_k vartheta_k L^off_k(n): kappa_f delta_t R^sec_k for each user with data
-      whose transmission is secure (MODEL.md rule 2: a transmission below R^sec_min is not
+      whose transmission is secure (docs/model.md rule 2: a transmission below R^sec_min is not
       credited, so it earns nothing);
     - r_p = -kappa_ac [collision avoidance broken] - kappa_rc [UAV CPU exceeded] - kappa_er, where
       kappa_er = zeta sum_k L_k(n+1) in the slot that ends the episode by spending the UAV's
-      energy (eq. (conrew));
-    - U_c(n), the slot's share of the cost (eq. (AverCost)), from the model.
+      energy (eq. (32) (conrew));
+    - U_c(n), the slot's share of the cost (eq. (25) (AverCost)), from the model.
 
     ## Episode end
 
     Terminated when every user's data is done or the UAV's energy budget is spent (the energy left
-    after the slot is <= 0; that slot then breaks eq. (ESN) by its overrun, which `evaluate`
+    after the slot is <= 0; that slot then breaks eq. (20) (ESN) by its overrun, which `evaluate`
     reports). Truncated after `max_slots` slots otherwise; a truncation is a time limit, so it
     carries no penalty and an agent should bootstrap from the final observation.
 
@@ -648,7 +648,7 @@ class UavMecEnv(gym.Env):
 
     def _proposal(self, action, position_m):
         """The decision an action in [0, 1] proposes from `position_m`, before any layer: the
-        action table's scaling, the step by eq. (x0)-(z0) and the flight box's projection, with
+        action table's scaling, the step by eq. (27) (x0)-(z0) and the flight box's projection, with
         whether the projection changed the altitude and the area position. Broadcasts over
         leading batch axes (a vectorised environment's slot)."""
         slices = self.action_layout

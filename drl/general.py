@@ -211,7 +211,7 @@ def policy_config(**changes):
     )
 
 
-# Fine-tuning under the layer (chosen, see the README's "The general policy"): TD3's twin
+# Fine-tuning under the layer (chosen, see docs/general.md): TD3's twin
 # critics, smaller steps and noise than the paper's from-scratch run, and a critic that learns
 # the clone's values before the actor moves. Measured (mean cost on 10 validation layouts): from
 # a clone of 52 NOMA layouts (23.33), one critic, actor_lr 1e-5 and 20 warm-up episodes took it
@@ -284,7 +284,7 @@ def step_of_actions(actions):
     action scaling's (v, theta, phi) in Cartesian form, where nearby actions mean nearby steps
     (the azimuth wraps around, and a hover has no angles).
 
-    eq. (x0)-(z0) of `model.geometry.spherical_step_m`, written again in torch because the
+    eq. (27) (x0)-(z0) of `model.geometry.spherical_step_m`, written again in torch because the
     cloning loss needs its gradient; `tests/test_general.py` holds the two equal."""
     import torch
 

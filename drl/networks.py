@@ -275,8 +275,8 @@ def actor_action(actor: MLP, observation: np.ndarray, device) -> np.ndarray:
 
 
 def polyak_update(params: Iterable[torch.Tensor], target_params: Iterable[torch.Tensor], tau):
-    """Soft update theta' <- tau theta + (1 - tau) theta', eq. (target critic weight) and
-    (target actor weight)."""
+    """Soft update theta' <- tau theta + (1 - tau) theta', eqs. (40a) (target critic
+    weight) and (40b) (target actor weight)."""
     with torch.no_grad():
         for param, target in zip(params, target_params, strict=True):
             target.lerp_(param, tau)

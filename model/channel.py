@@ -26,9 +26,9 @@ def elevation_deg(horizontal_m, altitude_m):
 def los_probability(elevation_deg, env_a, env_b):
     """Probability of a line-of-sight link (Al-Hourani et al. 2014).
 
-    eq. (LoSNP). The paper writes the elevation as (pi/180) arcsin(z/d), which would be radians
+    eq. (1) (LoSNP). The paper writes the elevation as (pi/180) arcsin(z/d), which would be radians
     scaled once more; eta_a = 12.08 and eta_b = 0.11 are fitted to the elevation in degrees, so
-    the angle is taken in degrees here (MODEL.md).
+    the angle is taken in degrees here (docs/model.md reading A).
 
     Parameters
     ----------
@@ -59,7 +59,7 @@ def mean_path_loss_db(
 ):
     """Mean path loss of a probabilistic LoS link.
 
-    eq. (Avepthloss): L = P_LoS (L_FS + eta_LoS) + (1 - P_LoS) (L_FS + eta_NLoS).
+    eq. (2) (Avepthloss): L = P_LoS (L_FS + eta_LoS) + (1 - P_LoS) (L_FS + eta_NLoS).
 
     Parameters
     ----------
@@ -88,17 +88,17 @@ _LN10_OVER_10 = math.log(10.0) / 10.0
 
 
 def channel_gain(path_loss_db):
-    """Channel power gain h = 10^(-L/10) from a path loss in dB. eq. (ChannelGain) [1]"""
+    """Channel power gain h = 10^(-L/10) from a path loss in dB. eq. (3) (ChannelGain) [1]"""
     return np.exp(path_loss_db * -_LN10_OVER_10)
 
 
 def ground_to_air_gain(horizontal_m, altitude_m, scenario):
     """Channel gain of a ground-to-air link with the scenario's channel constants.
 
-    The composition (LoSNP) -> (Avepthloss) -> (ChannelGain). At a fixed altitude z >= 0 it
-    falls strictly with the horizontal distance r, which is what lets the eavesdropper bounds of
-    Section II-A use distance bounds as gain bounds: with d = sqrt(r^2 + z^2) and the elevation
-    theta = (180/pi) arctan(z / r), falling in r,
+    The composition eq. (1) (LoSNP) -> eq. (2) (Avepthloss) -> eq. (3) (ChannelGain). At a fixed
+    altitude z >= 0 it falls strictly with the horizontal distance r, which is what lets the
+    eavesdropper bounds of Section II-A use distance bounds as gain bounds: with d = sqrt(r^2 + z^2)
+    and the elevation theta = (180/pi) arctan(z / r), falling in r,
 
         dL/dr = (20 / ln 10) r / d^2 + (eta_LoS - eta_NLoS) (dP_LoS/dtheta) (dtheta/dr),
 

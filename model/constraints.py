@@ -54,7 +54,7 @@ class Constraint:
 CONSTRAINTS: tuple[Constraint, ...] = (
     Constraint("speed", "m/s", "slot", "eq:1a", lambda s: s.max_speed_mps),
     Constraint("altitude", "m", "slot", "eq:1d", lambda s: s.max_altitude_m - s.min_altitude_m),
-    # d_min from every point of E's disk along the slot's whole flight (MODEL.md rule 6)
+    # d_min from every point of E's disk along the slot's whole flight (docs/model.md rule 6)
     Constraint("collision", "m", "slot", "eq:1b", lambda s: s.min_eve_distance_m),
     Constraint("secrecy", "bit/s", "user", "ratesec", lambda s: s.min_secrecy_rate_bps),
     Constraint("uav_cpu", "Hz", "slot", "Lkoff", lambda s: s.max_uav_cpu_hz),

@@ -1,10 +1,10 @@
-"""The users' weighted energy and delay cost (Section II-B, eq. (AverCost))."""
+"""The users' weighted energy and delay cost (Section II-B, eq. (25) (AverCost))."""
 
 from __future__ import annotations
 
 
 def average_cost(energy_j, delay_s, scenario):
-    """Average computation cost U_c = (w_1 c_E E_c + w_2 c_T T_c) / K. eq. (AverCost)
+    """Average computation cost U_c = (w_1 c_E E_c + w_2 c_T T_c) / K. eq. (25) (AverCost)
 
     Linear in both terms, so the cost of a slot (its energy and its slots of delay) summed over
     the slots is the mission's cost; the environment's per-slot U_c(n) is this function too.

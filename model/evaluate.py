@@ -204,7 +204,7 @@ class Evaluation:
 
     scheme: str
     num_slots: int
-    cost: float  # U_c, eq. (AverCost)
+    cost: float  # U_c, eq. (25) (AverCost)
     energy_j: float  # E_c, the users' energy
     delay_s: float  # T_c, the users' delay summed over users
     unfinished_bits: float  # sum_k L_k(N); a plan is infeasible unless it is 0
@@ -286,7 +286,7 @@ class Evaluation:
 
 def violation_amount(kind: str, violations, uav_energy_overrun_j):
     """How far a slot (or each of many) breaks constraint `kind` of `VIOLATION_KINDS`: the
-    state's energy overrun for the constraint whose source is the state (eq. (ESN)), else the
+    state's energy overrun for the constraint whose source is the state (eq. (20) (ESN)), else the
     transition's own term; per user where the constraint is per user, 0 where it holds."""
     if constraint(kind).source == "state":
         return uav_energy_overrun_j

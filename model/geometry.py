@@ -36,7 +36,7 @@ def disk_distance_bounds_m(point_xy_m, centre_xy_m, radius_m):
     The triangle inequality of Section II-A gives ||w - c|| - r_E <= ||w - q_E|| <= ||w - c|| + r_E
     for every q_E in the disk. The paper squares ||w - c|| - r_E as it stands; for a point inside
     the disk that difference is negative and its square is no lower bound, so the lower bound is
-    clipped at zero here (the conservative reading, MODEL.md).
+    clipped at zero here (docs/model.md reading B).
 
     Returns
     -------
@@ -50,8 +50,8 @@ def disk_distance_bounds_m(point_xy_m, centre_xy_m, radius_m):
 def distance_to_disk_m(position_m, centre_xy_m, radius_m, disk_altitude_m):
     """3-D distance from a UAV position to the nearest point of the eavesdropper's disk.
 
-    Collision avoidance (eq:1b) must hold wherever E is in its disk (MODEL.md rule 6), so the
-    distance that matters is the one to the disk's nearest point at altitude z_E.
+    Collision avoidance (eq. (26b), eq:1b) must hold wherever E is in its disk (docs/model.md
+    rule 6), so the distance that matters is the one to the disk's nearest point at altitude z_E.
 
     Parameters
     ----------
@@ -228,8 +228,8 @@ def segment_distance_to_disk_m(
     """Least 3-D distance from the straight segment `start_m` -> `end_m` to the eavesdropper's
     disk.
 
-    Collision avoidance (eq:1b) holds along the UAV's whole flight in a slot, not only at its
-    ends (MODEL.md rule 6 as the project reads it): this is `distance_to_disk_m` at the
+    Collision avoidance (eq. (26b), eq:1b) holds along the UAV's whole flight in a slot, not only
+    at its ends (docs/model.md rule 6): this is `distance_to_disk_m` at the
     segment's nearest point (`segment_closest_point_m`), exact at the ends, so a segment of length
     0 gives `distance_to_disk_m` of its start.
 
@@ -274,7 +274,7 @@ def segment_distance_to_disk_m(
 def spherical_step_m(position_m, speed_mps, polar_rad, azimuth_rad, slot_s):
     """Next UAV position from its speed and direction in spherical coordinates.
 
-    eq. (x0)-(z0): the UAV covers v delta_t along the polar angle theta (from +z) and the
+    eq. (27) (x0)-(z0): the UAV covers v delta_t along the polar angle theta (from +z) and the
     azimuth phi (from +x).
 
     Returns
@@ -287,9 +287,9 @@ def spherical_step_m(position_m, speed_mps, polar_rad, azimuth_rad, slot_s):
     sin_polar = np.sin(polar_rad)
     displacement = np.stack(
         [
-            step * sin_polar * np.cos(azimuth_rad),  # eq. (x0)
-            step * sin_polar * np.sin(azimuth_rad),  # eq. (y0)
-            step * np.cos(polar_rad),  # eq. (z0)
+            step * sin_polar * np.cos(azimuth_rad),  # eq. (27a) (x0)
+            step * sin_polar * np.sin(azimuth_rad),  # eq. (27b) (y0)
+            step * np.cos(polar_rad),  # eq. (27c) (z0)
         ],
         axis=-1,
     )
@@ -298,7 +298,7 @@ def spherical_step_m(position_m, speed_mps, polar_rad, azimuth_rad, slot_s):
 
 def spherical_step_inverse(position_m, next_position_m, slot_s):
     """Speed, polar and azimuth angle of the straight step from `position_m` to
-    `next_position_m` (3,): eq. (x0)-(z0) solved for (v, theta, phi). A step of length 0 has
+    `next_position_m` (3,): eq. (27) (x0)-(z0) solved for (v, theta, phi). A step of length 0 has
     no direction: its angles are NaN. [m/s, rad in [0, pi], rad in [0, 2 pi)]"""
     step = np.asarray(next_position_m, dtype=float) - np.asarray(position_m, dtype=float)
     length = math.sqrt(float(step @ step))

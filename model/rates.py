@@ -20,7 +20,7 @@ from model.geometry import disk_distance_bounds_m, horizontal_distance_m
 def sic_decoded_after(gain):
     """Which users a receiver decodes after user k under SIC in descending order of gain.
 
-    eq. (lamdakl): lambda_{k,l} = 1 where L_{k,S} < L_{l,S}, i.e. U_l is weaker than U_k and is
+    eq. (5) (lamdakl): lambda_{k,l} = 1 where L_{k,S} < L_{l,S}, i.e. U_l is weaker than U_k and is
     still undecoded (interference) when U_k is decoded. Equal gains are ordered by index (the
     lower index first) so that lambda_{k,l} + lambda_{l,k} = 1 holds for every pair.
 
@@ -49,9 +49,9 @@ def _later_index(num_users: int) -> np.ndarray:
 def uav_sinr(gain_to_uav, tx_power_w, noise_w, *, noma: bool = True, decoded_after=None):
     """SINR of each user's signal at the UAV.
 
-    NOMA: eq. (SNRkS) after step (a), the jammer's noise removed and U_k interfered only by the
+    NOMA: eq. (4) (SNRkS) after step (a), the jammer's noise removed and U_k interfered only by the
     users decoded after it (`sic_decoded_after`). TDMA: each user has its own share of the slot,
-    so no interference, the first term of eq. (tdmasc).
+    so no interference, the first term of eq. (41) (tdmasc).
 
     Parameters
     ----------
@@ -119,7 +119,7 @@ def weaker_everywhere_in_disk(users_xy_m, centre_xy_m, radius_m, altitude_m=0.0)
     (q - (w_k + w_z)/2) . (w_k - w_z) > 0; the whole disk lies in it when the centre's signed
     distance to the bisector exceeds r_E. The paper's set K_k depends on E's unknown position;
     counting U_z as interference for U_k only where it is weaker at every position keeps
-    R^ub_{k,E} an upper bound with E's SIC order included (MODEL.md).
+    R^ub_{k,E} an upper bound with E's SIC order included (docs/model.md reading C).
 
     Over the disk the least of d_{z,E}^2 - d_{k,E}^2 (3-D, the altitude cancels) is twice the
     clearance (signed distance - r_E) |w_k - w_z|; a pair counts only where it exceeds
@@ -203,7 +203,7 @@ def eve_worst_case_sinr(eve: EveChannels, tx_power_w, jammer_power_w, noise_w, *
     Eq. of R^ub_{k,E} (Section II-A): signal at h^ub_{k,E}, jamming at h^lb_{J,E}, and, with NOMA,
     interference only from users weaker than U_k at E wherever E is, at h^lb_{z,E}
     (`weaker_everywhere_in_disk`). With TDMA there is no interference, the second term of
-    eq. (tdmasc). A user with an unbounded gain (`EveChannels`) has an unbounded SINR when it
+    eq. (41) (tdmasc). A user with an unbounded gain (`EveChannels`) has an unbounded SINR when it
     sends and 0 when it is silent.
 
     Parameters
@@ -272,7 +272,7 @@ def eve_actual_sinr(scenario, eve_xy_m, tx_power_w, users_xy_m=None, *, noma=Tru
 
 
 def secrecy_rate_bps(rate_at_uav_bps, rate_at_eve_bps):
-    """Worst-case secrecy rate R^sec_k = [R_{k,S} - R^ub_{k,E}]^+. eq. (ratesec) [bit/s]
+    """Worst-case secrecy rate R^sec_k = [R_{k,S} - R^ub_{k,E}]^+. eq. (12) [bit/s]
 
     An unbounded R^ub_{k,E} (E can sit on the user) leaves no secrecy: 0 even where the rate at
     S has overflowed to inf too (np.fmax takes inf - inf = NaN as 0).
@@ -285,8 +285,8 @@ def least_secure_power_w(
 ):
     """The least power that makes each user's secrecy rate reach R_min^sec, the others fixed.
 
-    eq. (ratesec) solved for p_k. The SIC orders at S and at E depend on the gains only, so with
-    every other user's power fixed both SINRs are linear in the user's own power: a p and b p,
+    eq. (13) (ratesec) solved for p_k. The SIC orders at S and at E depend on the gains only, so
+    with every other user's power fixed both SINRs are linear in the user's own power: a p and b p,
     with a = gamma_{k,S} / p_k and b = gamma^ub_{k,E} / p_k read off the SINRs at the current
     power. Then R^sec_k(p) = B s log2((1 + a p) / (1 + b p)) >= R_min^sec exactly when
     p (a - c b) >= c - 1, c = 2^(R_min^sec / (B s)): the least power is (c - 1) / (a - c b)

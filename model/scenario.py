@@ -4,8 +4,8 @@ A `Scenario` is a frozen, keyword-only dataclass. Each field's metadata records 
 is, where its default comes from, the section it lives in inside a scenario file and the range it
 may take. Sweeps use `dataclasses.replace`; every replacement is validated again.
 
-Defaults are the paper's Table III and Table IV, plus the values the paper leaves out (MODEL.md
-rule 7), each with the reason it was chosen.
+Defaults are the paper's Table III and Table IV, plus the values the paper leaves out
+(docs/model.md rule 7), each with the reason it was chosen.
 """
 
 from __future__ import annotations
@@ -789,7 +789,9 @@ def _validated(f: dataclasses.Field, value):
 def random_users(
     scenario: Scenario, rng: np.random.Generator, num_users: int | None = None
 ) -> np.ndarray:
-    """Users drawn uniformly over the area, each outside the eavesdropper's disk (MODEL.md rule 8).
+    """Users drawn uniformly over the area, each outside the eavesdropper's disk.
+
+    Random layouts for studies are drawn this way (docs/model.md rule 8).
 
     Parameters
     ----------

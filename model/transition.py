@@ -11,12 +11,12 @@ known which users still hold data: it needs nothing else from the state, so `eva
 all slots of a plan in one call. `advance` is the recursion: the remaining data and the UAV's
 energy carried into the next slot. `slot_transition` is the two in turn.
 
-The rules of MODEL.md are applied here and nowhere else:
+The rules of docs/model.md are applied here and nowhere else:
 
 1. a user with no data left at the start of the slot is idle: it neither computes nor transmits;
 2. a transmission (p > 0) below R^sec_min is a secrecy violation, is not credited, and still
    costs its energy and still interferes;
-3. the remaining data follows eq. (user data remain);
+3. the remaining data follows eq. (23) (user data remain);
 4. an active user is charged for the whole slot as planned (so is the UAV's CPU);
 5. delay counts the slots a user starts with data.
 
@@ -137,7 +137,7 @@ class SlotFlows(NamedTuple):
     speed_mps: np.ndarray  # (...,) v(n)
     flight_energy_j: np.ndarray  # (...,) E_S^fly(n), zero once the UAV has left
     uav_computing_energy_j: np.ndarray  # (...,) sum_k E^com_{S,k}(n)
-    cost: np.ndarray  # (...,) U_c(n), the slot's share of eq. (AverCost)
+    cost: np.ndarray  # (...,) U_c(n), the slot's share of eq. (25) (AverCost)
     violations: SlotViolations  # one field per constraint of `model.constraints.CONSTRAINTS`
 
 
@@ -146,21 +146,22 @@ class SlotOutcome(NamedTuple):
 
     state: SlotState  # at the start of slot n+1
     flows: SlotFlows
-    uav_energy_overrun_j: np.ndarray  # (...,) energy used beyond E_S^max - E_S^min, eq. (ESN) [J]
+    # (...,) energy used beyond E_S^max - E_S^min, eq. (20) (ESN) [J]
+    uav_energy_overrun_j: np.ndarray
 
 
 class SlotRates(NamedTuple):
     """The rates of a slot's transmissions while the UAV serves. [bit/s]"""
 
-    sinr_at_uav: np.ndarray  # (..., K) eq. (SNRkS), or (tdmasc) with TDMA
+    sinr_at_uav: np.ndarray  # (..., K) eq. (4) (SNRkS), or eq. (41) (tdmasc) with TDMA
     sinr_at_eve: np.ndarray  # (..., K) the eavesdropper's worst case gamma^ub_{k,E}
     at_uav_bps: np.ndarray  # (..., K) R_{k,S}
     at_eve_bps: np.ndarray  # (..., K) R^ub_{k,E}
-    secrecy_bps: np.ndarray  # (..., K) R^sec_k, eq. (ratesec)
+    secrecy_bps: np.ndarray  # (..., K) R^sec_k, eq. (12); its floor is eq. (13) (ratesec)
 
 
 def gains_to_uav(scenario, layout_: Layout, position_m):
-    """h_{k,S} from every user to the UAV at `position_m` (..., 3), eq. (ChannelGain). [1]"""
+    """h_{k,S} from every user to the UAV at `position_m` (..., 3), eq. (3) (ChannelGain). [1]"""
     position = np.asarray(position_m, dtype=float)
     horizontal = horizontal_distance_m(layout_.users_xy_m, position[..., None, :])
     return ground_to_air_gain(horizontal, position[..., None, 2], scenario)
@@ -199,7 +200,7 @@ def excess_over(value, limit: float):
 
 def secrecy_shortfall_bps(secrecy_rate_bps, scenario):
     """How far a secrecy rate falls below R_min^sec, zero within `FEASIBILITY_RTOL`: a
-    transmission with a positive shortfall breaks eq. (ratesec). [bit/s]"""
+    transmission with a positive shortfall breaks eq. (13) (ratesec). [bit/s]"""
     return excess_over(-secrecy_rate_bps, -scenario.min_secrecy_rate_bps)
 
 
@@ -279,7 +280,7 @@ def slot_flows(
     )
     server_cpu = uav_cpu_hz(off_bits, s.slot_s, s.uav_cycles_per_bit)
     speed = speed_mps(position, next_position, s.slot_s)
-    # The whole flight q_S(n) -> q_S(n+1) keeps d_min, not only its end (MODEL.md rule 6); the
+    # The whole flight q_S(n) -> q_S(n+1) keeps d_min, not only its end (docs/model.md rule 6); the
     # distance is needed exactly only below d_min, where it is a violation.
     disk_gap = segment_distance_to_disk_m(
         position, next_position, s.eve_centre, s.eve_radius_m, s.eve_altitude_m,
@@ -303,21 +304,21 @@ def slot_flows(
         # Rule 5: an active user's slot is delta_t of delay.
         cost=average_cost(_sum_users(user_energy), s.slot_s * _sum_users(active), s),
         # One keyword per constraint of `model.constraints.CONSTRAINTS` whose amount is the
-        # slot's own; the UAV's energy budget (ESN) is the state's, in `advance`.
+        # slot's own; the UAV's energy budget, eq. (20) (ESN), is the state's, in `advance`.
         violations=SlotViolations(
-            # eq. (eq:1a): v(n) above V_S^max [m/s]
+            # eq. (26a) (eq:1a): v(n) above V_S^max [m/s]
             speed=excess_over(speed, s.max_speed_mps) * serving,
-            # eq. (eq:1d): z_S(n+1) outside [Z_min, Z_max] [m]
+            # eq. (26d) (eq:1d): z_S(n+1) outside [Z_min, Z_max] [m]
             altitude=_outside(next_position[..., 2], s.min_altitude_m, s.max_altitude_m) * serving,
-            # eq. (eq:1b): d_min minus the distance from the slot's flight to E's disk [m]
+            # eq. (26b) (eq:1b): d_min minus the distance from the slot's flight to E's disk [m]
             collision=excess_over(-disk_gap, -s.min_eve_distance_m) * serving,
-            # eq. (ratesec): R^sec_min minus R^sec_k of a transmission, per user [bit/s]
+            # eq. (13) (ratesec): R^sec_min minus R^sec_k of a transmission, per user [bit/s]
             secrecy=secrecy_shortfall,
-            # eq. (Lkoff): sum_k f_Sk above F_S^max [Hz]
+            # eq. (17) (Lkoff): sum_k f_Sk above F_S^max [Hz]
             uav_cpu=excess_over(_sum_users(server_cpu), s.max_uav_cpu_hz),
-            # eq. (eq:1e): p_k outside [0, P_k^max] for an active user [W]
+            # eq. (26e) (eq:1e): p_k outside [0, P_k^max] for an active user [W]
             power=_outside(planned_power, 0.0, s.max_tx_power_w) * active,
-            # eq. (eq:1f): f_k outside [0, F_k^max] for an active user [Hz]
+            # eq. (26f) (eq:1f): f_k outside [0, F_k^max] for an active user [Hz]
             frequency=_outside(planned_cpu, 0.0, s.max_user_cpu_hz) * active,
         ),
     )
@@ -340,7 +341,7 @@ def advance(state: SlotState, flows: SlotFlows, next_position_m) -> SlotOutcome:
 
 
 def uav_energy_overrun_j(energy_left_j):
-    """Energy used beyond the budget E_S^max - E_S^min, from the energy left; eq. (ESN). [J]"""
+    """Energy used beyond the budget E_S^max - E_S^min, from the energy left; eq. (20) (ESN). [J]"""
     return excess_over(-energy_left_j, 0.0)
 
 

@@ -5,7 +5,7 @@
 Reads each run's training log (default: every runs/ddpg-*, the shielded agent, and
 runs/paper-agent/ddpg-*, the paper's unshielded one; w1 = 0.5, 1000 episodes, seeds 0-2, NOMA and
 TDMA, trained by runs/train_paper_budget.sh) and writes runs/convergence.csv and
-docs/figures/convergence-paper-budget.png (shown in the README), drawn as by
+docs/figures/convergence-paper-budget.png (shown in docs/results.md), drawn as by
 `uavmec study convergence`.
 """
 

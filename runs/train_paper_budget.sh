@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The training runs of the DDPG agent reported in README.md ("The DDPG agent"): the paper's
+# The training runs of the DDPG agent reported in docs/drl.md ("Training runs"): the paper's
 # budget (Table IV, 1000 episodes), the paper's scenario, one torch thread per run.
 #
 #   runs/train_paper_budget.sh noma         # shielded (the default agent): runs/ddpg-noma-seed*

@@ -306,16 +306,16 @@ CPU_FILL = 1.0 - 1e-9
 
 
 def _uav_cpu_bits_per_slot(scenario) -> float:
-    """The bits the UAV computes in a slot at F_S^max, eq. (fsk) solved for L^off. [bit]"""
+    """The bits the UAV computes in a slot at F_S^max, eq. (16a) (fsk) solved for L^off. [bit]"""
     return scenario.max_uav_cpu_hz * scenario.slot_s / scenario.uav_cycles_per_bit
 
 
 def _cpu_filling_power_w(scenario, gain_to_uav, scheme: str) -> np.ndarray:
     """(K,) the power at which each user alone fills `CPU_FILL` of the UAV's CPU. [W]
 
-    The rate at S that fills it is F_S^max / C_S (eq. (fsk)); with nobody interfering the SINR
-    at S is h_{k,S} p_k / sigma_S^2 (eq. (SNRkS), the first term of eq. (tdmasc)), so the rate
-    B s log2(1 + SINR) reaches it at p_k = (2^(R / (B s)) - 1) sigma_S^2 / h_{k,S}. A user's
+    The rate at S that fills it is F_S^max / C_S (eq. (16a) (fsk)); with nobody interfering the SINR
+    at S is h_{k,S} p_k / sigma_S^2 (eq. (4) (SNRkS), the first term of eq. (41) (tdmasc)), so the
+    rate B s log2(1 + SINR) reaches it at p_k = (2^(R / (B s)) - 1) sigma_S^2 / h_{k,S}. A user's
     credited bits come from its secrecy rate, below its rate at S, which interference only
     lowers: at this power or less a user alone never overfills the CPU. inf where no power
     could (the exponent beyond float range).
@@ -424,7 +424,7 @@ def serial_plan(scenario, order, scheme: str = "noma", lead_slots: int | None = 
 
     Nobody interferes with the user served, which is how the lower bound's completion order
     (`solvers.bound.Bound.ranked_orders`) is met fastest; from this start SCA/BCD finds cheaper
-    NOMA plans than from the other heuristics on most layouts measured (README, "The SCA/BCD
+    NOMA plans than from the other heuristics on most layouts measured (docs/sca.md, "The SCA/BCD
     optimiser").
 
     Parameters

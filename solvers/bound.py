@@ -13,15 +13,15 @@ with less than a bit left has finished).
 The argument
 ------------
 (A1) **Positions.** q_S(0) is the scenario's start (within `START_TOLERANCE_M`); each step is at
-     most V_max delta (eq:1a, up to `FEASIBILITY_RTOL`), so in slot n the UAV is within
-     n V_max delta of q_S(0); from slot 1 on its altitude is in [Z_min, Z_max] (eq:1d) and it
-     keeps d_min from the eavesdropper's disk (eq:1b, MODEL.md rule 6). The horizontal plane is
-     cut into the box B spanned by the users and q_S(0); a position outside B is worth no more
-     than the point of B's rim it clamps to (that point is nearer every user horizontally and
-     no farther from q_S(0), so it is reachable no later), which is why rim cells take their
-     elevation bound down to 0 degrees. B x [Z_min, Z_max] is cut into cells; a cell is
+     most V_max delta (eq. (26a), eq:1a, up to `FEASIBILITY_RTOL`), so in slot n the UAV is within n
+     V_max delta of q_S(0); from slot 1 on its altitude is in [Z_min, Z_max] (eq. (26d), eq:1d) and
+     it keeps d_min from the eavesdropper's disk (eq. (26b), eq:1b, docs/model.md rule 6). The
+     horizontal plane is cut into the box B spanned by the users and q_S(0); a position outside B is
+     worth no more than the point of B's rim it clamps to (that point is nearer every user
+     horizontally and no farther from q_S(0), so it is reachable no later), which is why rim cells
+     take their elevation bound down to 0 degrees. B x [Z_min, Z_max] is cut into cells; a cell is
      reachable from the first slot n at which its nearest point is within n V_max delta.
-(A2) **Channel ceilings.** The gain of eq. (ChannelGain) from a user to any point of a cell is
+(A2) **Channel ceilings.** The gain of eq. (3) (ChannelGain) from a user to any point of a cell is
      at most the gain at the cell's least 3-D distance with the least excess path loss over the
      cell's elevations (free-space loss grows with distance, the excess is monotone in the
      elevation): `cell_gain_ceiling`. No position assumption about E or the SIC order is made
@@ -29,7 +29,7 @@ The argument
 (A3) **Eavesdropper.** R^ub_{k,E} of the model is at least its value with every user that
      counts as interference at E (`weaker_everywhere`) sending at P_max: interference only
      lowers E's rate, and no other user is ever counted.
-(A3') **R^sec_min.** A transmission below R^sec_min breaks eq. (ratesec), so a user whose
+(A3') **R^sec_min.** A transmission below R^sec_min breaks eq. (13) (ratesec), so a user whose
      secrecy ceiling alone at P_max in a cell (A2's gain, no interference at the UAV, A3's E)
      is below R^sec_min delta never sends from that cell: its SNR ceiling there is 0 in
      everything below (`_secure_cells_only`).
@@ -42,13 +42,13 @@ The argument
      over [0, P_max]^T' lies at a vertex (`vertex_sum_ceiling_bits`): sending at 0 or P_max.
      TDMA: each user has its own 1/K share, so sum_{k in T} L^off_k <= sum_{k in T} c_k with
      c_k the user's secrecy ceiling at P_max. Both: the UAV's CPU caps the credited bits,
-     sum_k L^off_k <= F_S^max delta / C_S (eq. (Lkoff)); local computing adds at most
-     delta F_max / C_k per user (eq. (L_local)). Any vector x in this polytope satisfies
+     sum_k L^off_k <= F_S^max delta / C_S (eq. (17) (Lkoff)); local computing adds at most
+     delta F_max / C_k per user (eq. (14a) (L_local)). Any vector x in this polytope satisfies
      sum_k w_k x_k <= sum_j (w_(j) - w_(j+1)) f(T_j) for weights w >= 0 sorted in decreasing
      order and T_j the j users of largest weight (`weighted_capacity`).
 (A5) **Endurance.** Each serving slot costs at least delta min_v P_v(v) of flight energy
      (`least_propulsion_power_w`, certified on intervals of speed) and the mission may not
-     spend more than E_S^max - E_S^min (eq. (ESN)), so nothing is offloaded from slot
+     spend more than E_S^max - E_S^min (eq. (20) (ESN)), so nothing is offloaded from slot
      M = floor(budget / (delta min P_v)) on.
 (A6) **Makespans.** For a set S of users and weights w >= 0, the last of S to finish needs n
      slots with sum_{m<n} h_m(w) >= sum_{k in S} w_k L', h_m(w) the largest weighted delivery
@@ -66,7 +66,7 @@ The argument
      rest are bounded by the next chain sum. Each order's lambda comes from a cutting-plane
      LP on a coarse grid (a heuristic: any lambda is valid) and is then certified on the fine
      grid.
-(A8) **Whole slots.** Delay counts whole slots a user starts with data (MODEL.md rule 5), so
+(A8) **Whole slots.** Delay counts whole slots a user starts with data (docs/model.md rule 5), so
      each makespan is rounded up to an integer number of slots.
 (A8') **Bit count.** Every user receives L' while it is active: each active user-slot computes
      at most l = delta F_max / C_k locally, and the UAV credits at most C bits a slot
@@ -173,7 +173,7 @@ class Bound:
     """A lower bound on U_c valid for every feasible plan, with its parts and its argument.
 
     ``value = delay_part + energy_part``, both in the cost's units: ``delay_part`` is
-    w_2 c_T delay_s / K, itself a lower bound on the delay term of eq. (AverCost) of every
+    w_2 c_T delay_s / K, itself a lower bound on the delay term of eq. (25) (AverCost) of every
     feasible plan; ``energy_part`` is what pricing energy against delay adds (step A9), so only
     the sum bounds U_c (no plan's energy term alone need exceed it).
     """
@@ -272,8 +272,8 @@ RELAXED_ARGUMENTS = {
 def cell_gain_ceiling(scenario, users_xy_m, low_m, high_m, rim=None):
     """Upper bound of the ground-to-air gain h_{k,S} over each cell of a grid. [1]
 
-    A helper of the bound, not of the model: the model's (Avepthloss) evaluated at the cell's
-    least 3-D distance and at the elevation of least excess loss. The free-space term grows
+    A helper of the bound, not of the model: the model's eq. (2) (Avepthloss) evaluated at the
+    cell's least 3-D distance and at the elevation of least excess loss. The free-space term grows
     with the distance, and the excess P_LoS (eta_LoS - eta_NLoS) + eta_NLoS is monotone in the
     elevation (P_LoS is), so its least value over the cell's elevation range is at one end of
     it. A rim cell (`rim`) stands for every point outside the box that clamps into it (step
@@ -499,7 +499,7 @@ def lower_bound(
         )
     else:
         serving_max = math.inf
-    # Units of K U_c: alpha per user-slot of delay, beta per joule (eq. (AverCost)).
+    # Units of K U_c: alpha per user-slot of delay, beta per joule (eq. (25) (AverCost)).
     alpha = s.delay_weight * s.delay_unit_cost * s.slot_s
     beta = s.energy_weight * s.energy_unit_cost
     insecure = _eve(s, scheme).insecure
@@ -861,7 +861,7 @@ def _uav_snr(s, grid_low, grid_high, grid_rim, eve: _Eve):
 
 def _secure_cells_only(s, snr_at_uav, eve: _Eve):
     """(M, K) the SNR ceilings with 0 where a user cannot transmit at all (step A3'): a
-    transmission below R^sec_min breaks eq. (ratesec), so in a feasible plan a user whose
+    transmission below R^sec_min breaks eq. (13) (ratesec), so in a feasible plan a user whose
     secrecy ceiling alone at P_max in a cell (the most any power, any interference and any SIC
     order give it there) is below R^sec_min delta never sends from that cell, neither
     offloading nor interfering."""
@@ -881,12 +881,12 @@ def _secrecy_bits(s, snr_at_uav, eve: _Eve, cpu_cap_bits):
 
 
 def _cpu_cap_bits(s) -> float:
-    """Bits the UAV's CPU credits in a slot at most, F_S^max delta / C_S (eq. (Lkoff))."""
+    """Bits the UAV's CPU credits in a slot at most, F_S^max delta / C_S (eq. (17) (Lkoff))."""
     return s.max_uav_cpu_hz * (1.0 + RELAXED_RTOL) * s.slot_s / s.uav_cycles_per_bit
 
 
 def _local_bits_per_slot(s) -> float:
-    """Bits a user computes locally in a slot at most, at F_max (eq. (L_local))."""
+    """Bits a user computes locally in a slot at most, at F_max (eq. (14a) (L_local))."""
     return float(
         local_bits(s.max_user_cpu_hz * (1.0 + RELAXED_RTOL), s.slot_s, s.user_cycles_per_bit)
     )

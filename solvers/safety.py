@@ -5,29 +5,29 @@ the layer returns the nearest decision, in the sense below, that breaks no const
 the slot, using the model's own rates and checks, so that the model then finds nothing to
 report. This is the safety layer of safe RL (Dalal et al. 2018, "Safe exploration in continuous
 action spaces"; shielding, Alshiekh et al. 2018), here exact because the model says in closed form
-what each slot allows. It belongs to the decision side (MODEL.md rule 10): the environment
+what each slot allows. It belongs to the decision side (docs/model.md rule 10): the environment
 exports the decision the layer returned, and `evaluate` judges it like any other plan.
 
 In order:
 
 1. **Bounds**: powers into [0, P_max] and frequencies into [0, F_max]; a user with no data left
    is idle (rule 1), so its power and frequency are set to zero.
-2. **Trajectory** (`safe_next_position`): the step is shortened to V_max delta_t (eq:1a) and the
-   end kept in the flight box (eq:1d); a step whose straight flight comes closer than d_min to
-   the eavesdropper's disk anywhere along it (eq:1b) has its end pushed out along the disk's
-   normal to d_min; where the flight there still dips below d_min (a chord past the keep-out
-   region's rounded edge, or through it), the nearer of two allowed ends is taken: the nearest
-   point farther out on that normal whose flight clears, and the end projected onto the
+2. **Trajectory** (`safe_next_position`): the step is shortened to V_max delta_t (eq. (26a), eq:1a)
+   and the end kept in the flight box (eq. (26d), eq:1d); a step whose straight flight comes closer
+   than d_min to the eavesdropper's disk anywhere along it (eq. (26b), eq:1b) has its end pushed out
+   along the disk's normal to d_min; where the flight there still dips below d_min (a chord past the
+   keep-out region's rounded edge, or through it), the nearer of two allowed ends is taken: the
+   nearest point farther out on that normal whose flight clears, and the end projected onto the
    half-space beyond the tangent plane at q_S(n)'s own nearest point (so a UAV on the boundary
    slides along it rather than stopping); where neither is in reach and in the box, the step is
-   shortened to the farthest allowed point on it (every part of a clear flight is clear, and
-   q_S(n) itself is allowed, so one exists).
-3. **Secrecy** (`secure_powers`, eq. (ratesec)): the transmitting user furthest below R_min^sec
+   shortened to the farthest allowed point on it (every part of a clear flight is clear, and q_S(n)
+   itself is allowed, so one exists).
+3. **Secrecy** (`secure_powers`, eq. (13) (ratesec)): the transmitting user furthest below R_min^sec
    is raised to the least power that makes it secure (closed form,
    `model.rates.least_secure_power_w`) if that power is within P_max and no other secure
    transmitter loses its security by it; otherwise it is silenced. Repeated until every
    transmission is secure.
-4. **UAV CPU** (eq. (Lkoff)): while the credited bits need more than F_S^max, the smallest
+4. **UAV CPU** (eq. (17) (Lkoff)): while the credited bits need more than F_S^max, the smallest
    contributor is silenced and step 3 runs again.
 
 A user the eavesdropper can sit on (z_E = 0 and the user in its disk: an unbounded worst-case
@@ -474,11 +474,11 @@ class LocalTail(NamedTuple):
 
 def local_tail(scenario, layout_: Layout, state: SlotState, *, scheme: str) -> LocalTail:
     """The slots after the UAV's mission ends at `state`: every user with data computes locally
-    at F_max until its task is done (MODEL.md rule 9). No slots if no data is left.
+    at F_max until its task is done (docs/model.md rule 9). No slots if no data is left.
 
     The UAV no longer serves (`uav_serving` False), so it uses no energy and receives nothing.
-    Who holds data in each slot follows from eq. (user data remain) with the local bits of F_max
-    alone; the slots are then one vectorised `slot_flows` call, which gives slot for slot the
+    Who holds data in each slot follows from eq. (23) (user data remain) with the local bits of
+    F_max alone; the slots are then one vectorised `slot_flows` call, which gives slot for slot the
     numbers of `slot_transition` (as `evaluate` does), so a plan ending with these slots is
     judged exactly as it was played.
     """
@@ -513,7 +513,7 @@ def local_tail_cost(scenario, remaining_bits) -> np.ndarray:
     closed form: user k computes at F_max for the slots its L_k needs, n_k = floor((L_k - 1 bit)
     / b) + 1 with b the bits of a slot at F_max (a remainder under a bit is finished, as in
     `model.computing.remaining_bits`), each slot delta_t of delay and its energy at F_max. The
-    cost is linear (eq. (AverCost)), so the sum over users is the tail's. (...,)
+    cost is linear (eq. (25) (AverCost)), so the sum over users is the tail's. (...,)
 
     The environment's reward shaping uses it as the potential of a state: what finishing from
     there without the UAV would cost.

@@ -189,7 +189,7 @@ def _weights_grid(preset: str, methods) -> list[Cell]:
 
 def _draw_weights(study, cells, runs, scenario) -> pd.DataFrame:
     table = runs.copy()
-    # The two terms of eq. (AverCost), each from the model's own cost with the other set to 0.
+    # The two terms of eq. (25) (AverCost), each from the model's own cost with the other set to 0.
     for weight, rows in table.groupby("energy_weight"):
         weighted = dataclasses.replace(scenario, energy_weight=weight)
         table.loc[rows.index, "energy_cost"] = average_cost(rows["energy_J"], 0.0, weighted)

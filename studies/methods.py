@@ -8,7 +8,7 @@ Everything a study, a preset or the CLI knows about a method is its `MethodSpec`
 its schemes, whether its plan depends on the seed, the layouts it can run on, its optional
 dependency, its settings per preset); the compare's grid, `studies.presets.method_settings`,
 `require_methods` and the CLI's ``--methods`` are built from `METHODS`, the registry. A researcher
-adds a method from their own code with `register_method` (see the README's "Adding a method").
+adds a method from their own code with `register_method` (see docs/studies.md, "Adding a method").
 
 `solve_time_s` is the time a method needs for a plan on the cell's layout (an optimiser's solve,
 an agent's training on that layout, the general policy's decisions over the whole mission);

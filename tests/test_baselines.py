@@ -29,7 +29,7 @@ def test_local_plan_shape(scenario):
 
 @pytest.mark.parametrize("scheme", ["noma", "tdma"])
 def test_default_scenario_is_feasible(scenario, scheme):
-    """MODEL.md rule 8: some plan finishes every task with every constraint met."""
+    """docs/model.md rule 8: some plan finishes every task with every constraint met."""
     plan = fly_and_serve_plan(scenario, scheme)
     result = evaluate(scenario, plan, scheme)
     assert result.feasible, result.to_dict()

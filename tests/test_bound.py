@@ -47,7 +47,7 @@ SCHEMES = ("noma", "tdma")
 # --- plans to check the bound against ----------------------------------------------------------
 def with_local_tail(scenario, plan: Plan, scheme: str) -> Plan:
     """The plan, then enough slots with the UAV gone and every CPU at F_max to finish the data
-    it leaves (a mission that ends early, MODEL.md rule 9)."""
+    it leaves (a mission that ends early, docs/model.md rule 9)."""
     left = evaluate(scenario, plan, scheme).user_unfinished_bits.max()
     if left <= 0.0:
         return plan

@@ -199,7 +199,7 @@ def test_a_general_entry_outside_minus_one_one_is_clipped(scenario, uav_start_m,
 
 
 def test_a_power_action_at_the_threshold_is_not_silence(scenario):
-    # MODEL.md rule 2: silence is below the threshold; 0.25 is exact in float32 and float64.
+    # docs/model.md rule 2: silence is below the threshold; 0.25 is exact in float32 and float64.
     env = UavMecEnv(scenario, shield="none", silence_threshold=0.25)
     env.reset()
     env.step(_action(env, power=0.25))

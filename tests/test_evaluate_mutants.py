@@ -1,7 +1,7 @@
 """Tests that kill mutants of model/evaluate.py (docs/mutation.md).
 
 The judge's refusals (a rollout too large for memory, figures that are not finite) with the
-messages they promise, MODEL.md's rules at their edges (exactly one bit left), and per-user
+messages they promise, docs/model.md's rules at their edges (exactly one bit left), and per-user
 constraints counted per slot.
 """
 

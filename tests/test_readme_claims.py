@@ -1,10 +1,12 @@
-"""The README's numbers about the deterministic methods, recomputed from the library.
+"""The documentation's numbers about the deterministic methods, recomputed from the library.
 
-Each test reads its numbers out of the README sentence that states them (`stated`), computes
-them on the paper's scenario (or the seeded layouts the sentence names) and compares them at
-the precision the README prints (`as_printed`): an edit of the README or of the code that makes
-the two disagree fails here. A README sentence that is reworded fails too, with the sentence
-it looked for, so that the test is updated with it.
+The numbers were the README's; they now live in the documentation pages under docs/ (the README
+links to them), and each test reads the page that states its numbers. Each test reads its
+numbers out of the sentence that states them (`stated`), computes them on the paper's scenario
+(or the seeded layouts the sentence names) and compares them at the precision the page prints
+(`as_printed`): an edit of a page or of the code that makes the two disagree fails here. A
+sentence that is reworded (or moved to another page) fails too, with the sentence it looked for
+and the page, so that the test is updated with it.
 
 Not recomputed here (they come from learned runs, from studies on disk or from timings, or take
 minutes): the DDPG, TD3, SAC and PPO results, the study tables and figures (except the all-local
@@ -38,35 +40,43 @@ from solvers.sca import SCASettings, optimize
 from solvers.sca.context import Context
 from solvers.sca.start import starting_plan
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+SCENARIOS = DOCS / "scenarios.md"  # "Scenarios": the default scenario is feasible
+BASELINES = DOCS / "baselines.md"  # the heuristics
+SCA_PAGE = DOCS / "sca.md"  # the SCA/BCD optimiser
+BOUND_PAGE = DOCS / "bound.md"  # the lower bound
+DRL_PAGE = DOCS / "drl.md"  # the DDPG agent, its environment and its measured runs
+RESULTS = DOCS / "results.md"  # the paper's figures
 NUMBER = r"(-?\d+(?:\.\d+)?)"
 SCHEMES = ("noma", "tdma")
-RANDOM_LAYOUTS = range(10)  # the README's "10 seeded random layouts": seeds 0-9
-# The README's numbers were computed on another machine, whose kernels round the last bit
+RANDOM_LAYOUTS = range(10)  # the pages' "10 seeded random layouts": seeds 0-9
+# The pages' numbers were computed on another machine, whose kernels round the last bit
 # differently (see tests/test_reproduce.py): its printed digits are the tolerance. The closed-form
 # values lie at least 9.7e-7 relative from a rounding boundary (measured). SCA/BCD's do not hold
 # to their digits: on the paper's NOMA scenario it stops after its 20 rounds, and its trust
 # region's accept and reject decisions follow the last bit of libm's exp and log (its cost moved
-# by 3.5e-4 relative, 15.3928 to 15.3981, across four kernel sets here): they meet the README to
+# by 3.5e-4 relative, 15.3928 to 15.3981, across four kernel sets here): they meet the pages to
 # SCA_RTOL beyond their printed digits.
 pytestmark = pytest.mark.reference
 SCA_RTOL = 1e-3
 
 
-# --- reading the README -------------------------------------------------------------------------
+# --- reading the pages --------------------------------------------------------------------------
 def _flat(text: str) -> str:
-    """`text` with every run of whitespace (the README's line breaks) one space."""
+    """`text` with every run of whitespace (the page's line breaks) one space."""
     return " ".join(text.split())
 
 
-def stated_all(template: str) -> list[tuple[str, ...]]:
-    """Every place the README says `template`, as the numbers it states there.
+def stated_all(page: Path, template: str) -> list[tuple[str, ...]]:
+    """Every place the documentation page `page` says `template`, as the numbers it states there.
 
     Parameters
     ----------
+    page : Path
+        The page under docs/ that states the numbers.
     template : str
-        The README's words, each number replaced by ``{}``; line breaks and runs of spaces in
-        the README match a single space here.
+        The page's words, each number replaced by ``{}``; line breaks and runs of spaces in
+        the page match a single space here.
 
     Returns
     -------
@@ -74,14 +84,15 @@ def stated_all(template: str) -> list[tuple[str, ...]]:
         One tuple per occurrence: the numbers as printed, in order.
     """
     literal = [re.escape(part) for part in _flat(template).split("{}")]
-    found = re.findall(NUMBER.join(literal), _flat(README.read_text(encoding="utf-8")))
+    found = re.findall(NUMBER.join(literal), _flat(page.read_text(encoding="utf-8")))
     return [(match,) if isinstance(match, str) else match for match in found]
 
 
-def stated(template: str) -> tuple[str, ...]:
-    """The numbers of `template` (see `stated_all`), which the README must say exactly once."""
-    found = stated_all(template)
-    assert len(found) == 1, f"README.md says this {len(found)} times, not once: {template!r}"
+def stated(page: Path, template: str) -> tuple[str, ...]:
+    """The numbers of `template` (see `stated_all`), which `page` must say exactly once."""
+    found = stated_all(page, template)
+    where = page.relative_to(DOCS.parent)
+    assert len(found) == 1, f"{where} says this {len(found)} times, not once: {template!r}"
     return found[0]
 
 
@@ -92,7 +103,7 @@ def as_printed(value: float, printed: str) -> str:
 
 
 def assert_printed(values, printed, spreads=None) -> None:
-    """Each value, rounded as the README prints it, is what the README says; a value given a
+    """Each value, rounded as the page prints it, is what the page says; a value given a
     spread (how far it moves from one machine to another) may be that far beyond the digits."""
     spreads = [0.0] * len(printed) if spreads is None else spreads
 
@@ -102,11 +113,11 @@ def assert_printed(values, printed, spreads=None) -> None:
         return printed if near else as_printed(value, printed)
 
     computed = tuple(shown(*row) for row in zip(values, printed, spreads, strict=True))
-    assert computed == tuple(printed), f"computed {computed}, README.md says {tuple(printed)}"
+    assert computed == tuple(printed), f"computed {computed}, the page says {tuple(printed)}"
 
 
 def percent(ratio: float) -> float:
-    """A ratio as the README's percentages: 1.189 -> 18.9."""
+    """A ratio as the pages' percentages: 1.189 -> 18.9."""
     return 100.0 * (ratio - 1.0)
 
 
@@ -141,9 +152,10 @@ def bounds(scenario):
 # --- "Scenarios": the default scenario is feasible ----------------------------------------------
 def test_fly_and_serve_and_endurance_on_the_default_scenario(scenario, heuristics):
     printed = stated(
+        SCENARIOS,
         "NOMA in {} slots ({} kJ of the {} kJ budget, cost {}) and TDMA in {} slots ({} kJ, "
         "cost {}), against {} for all-local computing (`tests/test_readme_claims.py`). Flight "
-        "endurance is {} s in hover and {} s at the most economical speed, {} m/s."
+        "endurance is {} s in hover and {} s at the most economical speed, {} m/s.",
     )
     noma, tdma = heuristics["fly-and-serve", "noma"], heuristics["fly-and-serve", "tdma"]
     assert noma.feasible and tdma.feasible
@@ -169,8 +181,9 @@ def test_fly_and_serve_and_endurance_on_the_default_scenario(scenario, heuristic
 # --- "Baselines" --------------------------------------------------------------------------------
 def test_the_local_baseline(scenario, heuristics):
     printed = stated(
+        BASELINES,
         "`local`: {} slots at the defaults, delay L_k C_k / F_max = {} s per user, {} J per "
-        "user, cost {}."
+        "user, cost {}.",
     )
     slots, delay_s, energy_j, cost = printed
     local = heuristics["local"]
@@ -181,21 +194,24 @@ def test_the_local_baseline(scenario, heuristics):
 
 
 def test_shared_hover_costs_on_the_paper_scenario(heuristics):
-    printed = stated("(paper scenario: {} NOMA, {} TDMA)")
+    printed = stated(BASELINES, "(paper scenario: {} NOMA, {} TDMA)")
     noma, tdma = heuristics["shared-hover", "noma"], heuristics["shared-hover", "tdma"]
     assert noma.feasible and tdma.feasible
     assert_printed((noma.cost, tdma.cost), printed)
 
 
 def test_where_the_heuristics_are_feasible(scenario):
-    (layouts,) = stated("and, for NOMA, on the {} seeded random layouts we tried")
+    (layouts,) = stated(BASELINES, "and, for NOMA, on the {} seeded random layouts we tried")
     assert int(layouts) == len(RANDOM_LAYOUTS)
-    (also,) = stated("is feasible on the paper's and the {} random layouts in both schemes")
+    (also,) = stated(
+        BASELINES, "is feasible on the paper's and the {} random layouts in both schemes"
+    )
     assert int(also) == len(RANDOM_LAYOUTS)
     out_of_energy, tried, shared = stated(
+        SCA_PAGE,
         "With TDMA fly-and-serve runs out of UAV energy on {} of the {} seeded layouts; the "
         "shared hover point serves all K shares at once and is feasible on all {}, in both "
-        "schemes."
+        "schemes.",
     )
     assert int(tried) == int(shared) == len(RANDOM_LAYOUTS)
     energy_short = 0
@@ -213,8 +229,9 @@ def test_where_the_heuristics_are_feasible(scenario):
 
 def test_loitering_against_hovering(scenario):
     printed = stated(
+        BASELINES,
         "at a waypoint the UAV flies one slot out and one back at the economical speed ({} m/s, "
-        "{} W) instead of hovering ({} W)"
+        "{} W) instead of hovering ({} W)",
     )
     assert_printed(
         (
@@ -229,7 +246,8 @@ def test_loitering_against_hovering(scenario):
 # --- "The SCA/BCD optimiser" --------------------------------------------------------------------
 def test_sca_on_the_paper_scenario(heuristics, sca):
     printed = stated(
-        "| cost U_c (start, all-local {}) | {} ({} serial, {}%) | {} ({} shared-hover, {}%) |"
+        SCA_PAGE,
+        "| cost U_c (start, all-local {}) | {} ({} serial, {}%) | {} ({} shared-hover, {}%) |",
     )
     noma, tdma = sca["noma"], sca["tdma"]
     assert noma.start_method == "serial (1, 3, 2, 5, 4)"
@@ -256,7 +274,9 @@ def test_sca_on_the_paper_scenario(heuristics, sca):
             100.0 * sca_spread(tdma.cost) / tdma.start_cost,
         ),
     )
-    printed = stated("| rounds, subproblem solves | {}, {} (converged) | {}, {} (converged) |")
+    printed = stated(
+        SCA_PAGE, "| rounds, subproblem solves | {}, {} (converged) | {}, {} (converged) |"
+    )
     assert tdma.stop_reason.startswith("converged") and noma.stop_reason.startswith("converged")
     assert_printed(
         (noma.iterations, noma.timings.solves, tdma.iterations, tdma.timings.solves), printed
@@ -267,7 +287,7 @@ def test_sca_starts_on_the_random_layouts(scenario):
     """The table's starts, in brackets: the better feasible heuristic, as the optimiser picks it
     (`starting_plan`). The costs after optimisation take 8-24 s each and are not rerun."""
     for scheme in SCHEMES:
-        cells = stated(f"| {scheme.upper()} | " + " | ".join(["{} ({})"] * 10) + " |")
+        cells = stated(SCA_PAGE, f"| {scheme.upper()} | " + " | ".join(["{} ({})"] * 10) + " |")
         starts = cells[1::2]
         for seed, printed in zip(RANDOM_LAYOUTS, starts, strict=True):
             layout = with_random_users(scenario, seed)
@@ -277,12 +297,13 @@ def test_sca_starts_on_the_random_layouts(scenario):
 
 
 def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
-    """The starts of the README's polishing examples; the polished costs (20 rounds from each
+    """The starts of the polishing examples (docs/sca.md); the polished costs (20 rounds from each
     start, 15-25 s apiece) are measurements, not rerun here."""
     noma_start, _, _, tdma_start, _, _, sca_noma, sca_tdma = stated(
+        SCA_PAGE,
         "Paper layout, 20 rounds, from fly-and-serve: NOMA {} to {} ({} s), TDMA {} to {} ({} s), "
         "against {} and {} from the optimiser's own start (the serial plan in NOMA, shared-hover "
-        "in TDMA)."
+        "in TDMA).",
     )
     assert_printed(
         (
@@ -294,11 +315,12 @@ def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
         (noma_start, tdma_start, sca_noma, sca_tdma),
         (0.0, 0.0, sca_spread(sca["noma"].cost), sca_spread(sca["tdma"].cost)),
     )
-    from test_sca_start_plan import plan_with_local_tail  # the test the README cites
+    from test_sca_start_plan import plan_with_local_tail  # the test docs/sca.md cites
 
     printed = stated(
+        SCA_PAGE,
         "NOMA, cut {} slots early ({} slots), {} to {}, every task now done before the UAV "
-        "leaves; TDMA, cut {} early ({} slots), {} to {}, a {}-slot tail kept."
+        "leaves; TDMA, cut {} early ({} slots), {} to {}, a {}-slot tail kept.",
     )
     for scheme, (early, slots, start_cost) in zip(
         SCHEMES, (printed[0:3], printed[4:7]), strict=True
@@ -313,7 +335,9 @@ def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
 # --- "The lower bound" --------------------------------------------------------------------------
 def test_the_lower_bound_table(heuristics, sca, bounds):
     for scheme in SCHEMES:
-        printed = stated(f"| {scheme.upper()} | {{}} | {{}} | {{}} | {{}} | {{}}% | {{}} | {{}}% |")
+        printed = stated(
+            BOUND_PAGE, f"| {scheme.upper()} | {{}} | {{}} | {{}} | {{}} | {{}}% | {{}} | {{}}% |"
+        )
         bound, optimised = bounds[scheme], sca[scheme].cost
         hover = heuristics["shared-hover", scheme].cost
         assert bound.value <= optimised and bound.value <= hover
@@ -329,7 +353,7 @@ def test_the_lower_bound_table(heuristics, sca, bounds):
         )
         spread = sca_spread(optimised)
         assert_printed(computed, printed, (0, 0, 0, spread, 100 * spread / bound.value, 0, 0))
-    order = stated("In NOMA the bound's completion order (users {}, {}, {}, {}, {})")
+    order = stated(BOUND_PAGE, "In NOMA the bound's completion order (users {}, {}, {}, {}, {})")
     assert bounds["noma"].order == tuple(int(user) for user in order)
 
 
@@ -337,36 +361,38 @@ def test_the_lower_bound_table(heuristics, sca, bounds):
 def test_the_environment_normalisers(scenario):
     from drl.env import peak_secrecy_rate_bps
 
-    (noma,) = stated("no secrecy rate of the scheme exceeds it ({} Mbit/s NOMA, a fifth of that")
+    (noma,) = stated(
+        DRL_PAGE, "no secrecy rate of the scheme exceeds it ({} Mbit/s NOMA, a fifth of that"
+    )
     assert as_printed(peak_secrecy_rate_bps(scenario, "noma") / 1e6, noma) == noma
     tdma = peak_secrecy_rate_bps(scenario, "tdma")
     assert math.isclose(tdma, peak_secrecy_rate_bps(scenario, "noma") / scenario.num_users)
-    (slots,) = stated("above the ~{} slots the budget lasts at the most economical speed")
+    (slots,) = stated(DRL_PAGE, "above the ~{} slots the budget lasts at the most economical speed")
     economical_slots = scenario.uav_energy_budget_j / (
         cheapest_propulsion_power_w(scenario) * scenario.slot_s
     )
     assert as_printed(economical_slots, slots) == slots
 
 
-# --- numbers the README repeats as references ---------------------------------------------------
+# --- numbers the pages repeat as references ----------------------------------------------------
 def test_the_references_beside_the_learners(heuristics, sca):
-    """Where the README holds the learners against the deterministic methods."""
-    references = stated_all("| shared-hover {}, SCA/BCD {} |")
+    """Where docs/drl.md holds the learners against the deterministic methods."""
+    references = stated_all(DRL_PAGE, "| shared-hover {}, SCA/BCD {} |")
     assert len(references) == 2  # the NOMA and the TDMA row of the shipped runs
     for scheme, printed in zip(SCHEMES, references, strict=True):
         cost = sca[scheme].cost
         assert_printed(
             (heuristics["shared-hover", scheme].cost, cost), printed, (0, sca_spread(cost))
         )
-    targets = stated("issue 10 (NOMA mean <= {}, TDMA mean <= {})")
+    targets = stated(DRL_PAGE, "issue 10 (NOMA mean <= {}, TDMA mean <= {})")
     assert_printed(
         (heuristics["shared-hover", "noma"].cost, heuristics["shared-hover", "tdma"].cost),
         targets,
     )
-    row = stated("| fly-and-serve, NOMA / TDMA | {} / {} | 0 | | | {} / {} | yes |")
+    row = stated(DRL_PAGE, "| fly-and-serve, NOMA / TDMA | {} / {} | 0 | | | {} / {} | yes |")
     noma, tdma = heuristics["fly-and-serve", "noma"], heuristics["fly-and-serve", "tdma"]
     assert_printed((noma.cost, tdma.cost, noma.num_slots, tdma.num_slots), row)
-    (own_start,) = stated("polished_plan.csv`; SCA/BCD from its heuristic start {})")
+    (own_start,) = stated(DRL_PAGE, "polished_plan.csv`; SCA/BCD from its heuristic start {})")
     assert_printed((sca["noma"].cost,), (own_start,), (sca_spread(sca["noma"].cost),))
 
 
@@ -376,10 +402,10 @@ def test_the_local_points_of_the_figures(scenario):
         changed = dataclasses.replace(scenario, **changes)
         return evaluate(changed, local_plan(changed)).cost
 
-    weights = stated("reproduces at every w1 for SCA/BCD (w1 = {} / {} / {}:")
-    printed = stated("Local {} / {} / {}) and for the 30-episode DDPG")
+    weights = stated(RESULTS, "reproduces at every w1 for SCA/BCD (w1 = {} / {} / {}:")
+    printed = stated(RESULTS, "Local {} / {} / {}) and for the 30-episode DDPG")
     assert_printed([local_cost(energy_weight=float(w)) for w in weights], printed)  # Fig. 4
-    smallest, largest = stated("(`uavmec study data-size`: L_k from {} to {} Mbit)")
-    printed = stated("Local {} to {}. DDPG's points")
+    smallest, largest = stated(RESULTS, "(`uavmec study data-size`: L_k from {} to {} Mbit)")
+    printed = stated(RESULTS, "Local {} to {}. DDPG's points")
     sizes = (float(smallest) * 1e6, float(largest) * 1e6)
     assert_printed([local_cost(task_bits=bits) for bits in sizes], printed)  # Fig. 6

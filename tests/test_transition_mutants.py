@@ -1,6 +1,6 @@
 """Tests that kill mutants of model/transition.py (docs/mutation.md).
 
-The rules of MODEL.md at their edges (exactly one bit left, a CPU of zero), the tolerance of
+The rules of docs/model.md at their edges (exactly one bit left, a CPU of zero), the tolerance of
 `FEASIBILITY_RTOL` from both sides, the eavesdropper's NOMA bound computed by hand, and the
 model's arithmetic in double precision whatever precision the caller's arrays have.
 """

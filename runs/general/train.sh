@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The shipped general policies (README.md, "The general policy"): per scheme, an SCA/BCD dataset
+# The shipped general policies (docs/general.md): per scheme, an SCA/BCD dataset
 # of seeded random training layouts, then the behaviour clone that `general` and `general+sca`
 # load (runs/general/<scheme>/best_policy.pt).
 #

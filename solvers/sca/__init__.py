@@ -4,7 +4,7 @@
 `start=plan`) and improves it by block coordinate descent, each block a convex subproblem built
 once with cvxpy parameters (DPP) and re-solved by Clarabel; every candidate is judged by
 `model.evaluate`. See
-`solvers.sca.driver` for the loop, `solvers.sca.surrogates` for the bounds, and the README.
+`solvers.sca.driver` for the loop, `solvers.sca.surrogates` for the bounds, and docs/sca.md.
 """
 
 from solvers.baselines import NoFeasiblePlanError

@@ -5,8 +5,8 @@ the model stays in SI. An `Iterate` is a plan together with the model's evaluati
 the quantities the blocks expand around (effective powers, remaining data, the schedule).
 
 The merit. The model's delay counts slots (a user's delay is delta_t times the number of slots it
-starts with data, MODEL.md rule 5): the delay is delta_t ||L_k(0..N-1)||_0, the l0 "norm" of the
-remaining-data sequence. The optimiser minimises the merit
+starts with data, docs/model.md rule 5): the delay is delta_t ||L_k(0..N-1)||_0, the l0 "norm" of
+the remaining-data sequence. The optimiser minimises the merit
 
     Phi = w_1 c_E E_c / K + (w_2 c_T delta_t / K) sum_k sum_n psi(L_k(n)),
     psi(x) = log(1 + x / epsilon) / log(1 + L_k / epsilon),

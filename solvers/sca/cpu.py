@@ -1,8 +1,8 @@
 """The CPU block: the users' local CPU frequencies over a window, powers and trajectory fixed.
 
 Exact, no surrogate: with the offloaded data fixed, local computing enters the model linearly
-(eq. (L_local), delta_t f_k / C_k bits) and its energy is the convex delta_t phi_k f_k^3
-(eq. (E_local)), both restated here as cvxpy expressions (`tests/test_sca_cpu.py` checks them
+(eq. (14a) (L_local), delta_t f_k / C_k bits) and its energy is the convex delta_t phi_k f_k^3
+(eq. (14b) (E_local)), both restated here as cvxpy expressions (`tests/test_sca_cpu.py` checks them
 against `model.computing`). The subproblem minimises the users' energy plus the delay surrogate
 of the window (`solvers.sca.window`).
 """
@@ -60,12 +60,12 @@ def build_cpu_problem(size: int, num_users: int) -> CpuWindowProblem:
         energy_cost_per_cpu=cp.Parameter(nonneg=True, name="energy_cost_per_cpu"),
         progress=None,
     )
-    delivered = cp.multiply(params.bits_per_cpu, cpu) + params.offloaded_bits  # eq. (L_local)
+    delivered = cp.multiply(params.bits_per_cpu, cpu) + params.offloaded_bits  # eq. (14a) (L_local)
     progress, progress_variables, progress_constraints, progress_objective = progress_part(
         delivered, size, num_users
     )
     params = params._replace(progress=progress)
-    energy = params.energy_cost_per_cpu * cp.sum(cp.power(cpu, 3))  # eq. (E_local)
+    energy = params.energy_cost_per_cpu * cp.sum(cp.power(cpu, 3))  # eq. (14b) (E_local)
     problem = cp.Problem(
         cp.Minimize(energy + progress_objective), [cpu <= 1.0, *progress_constraints]
     )

@@ -9,7 +9,7 @@ subproblem and the merit cannot rise: no trust region is needed. The SIC order a
 the gains only, fixed with the trajectory.
 
 Which users transmit is the schedule, fixed within the solve: a scheduled pair must be secure
-(rule 2 of MODEL.md); an unscheduled one is silent, its surrogate the constant 0 and its power
+(docs/model.md rule 2); an unscheduled one is silent, its surrogate the constant 0 and its power
 without effect (`surrogates.normalized_terms`), and it is written as 0 into the plan.
 """
 
@@ -190,10 +190,10 @@ def build_power_problem(size: int, num_users: int) -> PowerWindowProblem:
         progress=progress,
     )
     constraints = [
-        power <= 1.0,  # eq. (eq:1e)
-        lower >= params.secrecy_floor,  # eq. (ratesec) for every scheduled transmission
-        cp.sum(upper, axis=1) <= params.uav_cpu_cap,  # eq. (Lkoff)
-        cp.sum(cp.power(upper / CUBE_SCALE, 3)) <= params.compute_energy_cap,  # eq. (ESN)
+        power <= 1.0,  # eq. (26e) (eq:1e)
+        lower >= params.secrecy_floor,  # eq. (13) (ratesec) for every scheduled transmission
+        cp.sum(upper, axis=1) <= params.uav_cpu_cap,  # eq. (17) (Lkoff)
+        cp.sum(cp.power(upper / CUBE_SCALE, 3)) <= params.compute_energy_cap,  # eq. (20) (ESN)
         *progress_constraints,
     ]
     objective = params.energy_cost_per_power * cp.sum(power) + progress_objective

@@ -1,6 +1,6 @@
 """Which users transmit in which slot: the schedule, fixed within a solve, updated between.
 
-Rule 2 of MODEL.md makes secrecy a condition on transmitting, so the power block keeps the set
+Rule 2 of docs/model.md makes secrecy a condition on transmitting, so the power block keeps the set
 of transmitting (user, slot) pairs fixed: a pair in it must be secure, a pair outside is silent.
 The schedule changes between solves in two ways:
 

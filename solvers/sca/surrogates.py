@@ -72,7 +72,7 @@ TERM_ORDER = ("uav_total", "eve_interference", "uav_interference", "eve_total")
 def secrecy_dc_form(scenario, layout_, gain_to_uav, *, noma: bool) -> SecrecyDCForm:
     """The model's secrecy rate as a difference of logarithms of affine functions of the powers.
 
-    Restates `model.rates.uav_sinr` (eq. (SNRkS), SIC by `sic_decoded_after`) and
+    Restates `model.rates.uav_sinr` (eq. (4) (SNRkS), SIC by `sic_decoded_after`) and
     `model.rates.eve_worst_case_sinr` (R^ub_{k,E}, interference only from users weaker at E
     everywhere in the disk) as 1 + SINR = X^tot / X^int, so that with `rate_bps` and
     `secrecy_rate_bps` the rate is the `SecrecyDCForm` identity (while it is positive). With TDMA
@@ -266,7 +266,7 @@ def secrecy_rate_position_model(context, positions_m, power_w, active, step_m: f
 
 
 def collision_linearization(scenario, positions_m):
-    """Value and gradient of the distance to the eavesdropper's disk, eq. (eq:1b).
+    """Value and gradient of the distance to the eavesdropper's disk, eq. (26b) (eq:1b).
 
     From `model.geometry.distance_to_disk_m` and `distance_to_disk_gradient`. The distance to a
     convex set is convex, so d(q0) + g(q0) . (q - q0) <= d(q) everywhere: requiring the

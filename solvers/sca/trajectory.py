@@ -13,9 +13,9 @@ unfinished. The driver accepts a step only when the model's merit falls by at le
 curvature factor, and where the model turns out much too cautious (the merit falls more than
 twice what it predicts) it halves the factor.
 
-The rest is exact or conservative: the speed bound eq. (eq:1a) is a second-order cone, the
-altitude bounds eq. (eq:1d) are linear, and the propulsion energy is the upper bound of
-`surrogates.induced_slack_expansion`. Collision avoidance eq. (eq:1b) holds along each flight
+The rest is exact or conservative: the speed bound eq. (26a) (eq:1a) is a second-order cone, the
+altitude bounds eq. (26d) (eq:1d) are linear, and the propulsion energy is the upper bound of
+`surrogates.induced_slack_expansion`. Collision avoidance eq. (26b) (eq:1b) holds along each flight
 q_S(n) -> q_S(n+1), not only at its ends, through a convex sufficient condition: with y_n the
 disk's point nearest the iterate's flight, at its nearest point p_n, and g_n the unit normal from
 y_n to p_n (`surrogates.collision_linearization` at p_n), both ends must satisfy
@@ -192,16 +192,18 @@ def build_trajectory_problem(size: int, num_users: int) -> TrajectoryWindowProbl
         positions[size + 1 :] == params.position_after,
         moving == params.position_expansion + step,
         cp.abs(step) <= params.trust_radius,
-        step_length <= params.speed_cap,  # eq. (eq:1a)
-        moving[:, 2] >= params.altitude_low,  # eq. (eq:1d)
+        step_length <= params.speed_cap,  # eq. (26a) (eq:1a)
+        moving[:, 2] >= params.altitude_low,  # eq. (26d) (eq:1d)
         moving[:, 2] <= params.altitude_high,
-        clearance(positions[:-1]) >= params.collision_floor_start,  # eq. (eq:1b), conservative
+        # eq. (26b) (eq:1b), conservative
+        clearance(positions[:-1]) >= params.collision_floor_start,
         clearance(positions[1:]) >= params.collision_floor_end,
-        rates >= params.secrecy_floor,  # eq. (ratesec)
+        rates >= params.secrecy_floor,  # eq. (13) (ratesec)
         charged >= charged_rates,
-        cp.sum(charged_rates, axis=1) <= params.uav_cpu_cap,  # eq. (Lkoff)
+        cp.sum(charged_rates, axis=1) <= params.uav_cpu_cap,  # eq. (17) (Lkoff)
         cp.power(induced, -2) <= slack_tangent,  # the propulsion bound's slack
-        flight_energy + cp.sum(cp.power(charged / CUBE_SCALE, 3)) <= params.energy_cap,  # (ESN)
+        # eq. (20) (ESN)
+        flight_energy + cp.sum(cp.power(charged / CUBE_SCALE, 3)) <= params.energy_cap,
         *progress_constraints,
     ]
     problem = cp.Problem(cp.Minimize(progress_objective), constraints)

@@ -1,7 +1,7 @@
 """Windows of slots, and the data each window's subproblem shares: remaining data and its future.
 
 Every block is solved over a window of W slots [s, s + W) with the rest of the plan fixed.
-Inside the window the remaining data follows eq. (user data remain),
+Inside the window the remaining data follows eq. (23) (user data remain),
 L_k(n+1) >= L_k(n) - L^loc_k(n) - L^off_k(n), L_k(n) >= 0, which is exact at the optimum because
 the objective weighs remaining data positively. After the window the plan is fixed, so the
 remaining data of slot n >= s + W is max(0, L_k(s+W) - D_k(n)), D_k(n) the data the fixed slots
@@ -10,7 +10,7 @@ linear function of L_k(s+W); the subproblem holds its linear interpolation at a 
 upper bound of a convex function that is exact at the nodes and so at the iterate
 (`future_cost_pieces`).
 
-Completion (eq. (eq:1g)): a user that finishes inside the window in the iterate must still
+Completion (eq. (26g) (eq:1g)): a user that finishes inside the window in the iterate must still
 finish by the same slot, L_k(n) - L^loc_k(n) - L^off_k(n) <= -margin in its last slot; one that
 finishes later must leave at most what the fixed slots after the window deliver, less the
 margin. Either way a user never finishes later than in the iterate, so the plan never grows.
@@ -125,8 +125,8 @@ def progress_part(delivered, size: int, num_users: int):
     remaining = variables.remaining
     constraints = [
         remaining[:1] == params.start_remaining,
-        remaining[1:] >= remaining[:-1] - delivered,  # eq. (user data remain)
-        remaining[:-1] - delivered <= params.finish_cap,  # eq. (eq:1g)
+        remaining[1:] >= remaining[:-1] - delivered,  # eq. (23) (user data remain)
+        remaining[:-1] - delivered <= params.finish_cap,  # eq. (26g) (eq:1g)
         remaining[size:] <= params.end_cap,
         variables.future_cost
         >= cp.multiply(params.future_slope, remaining[size:]) + params.future_intercept,
