@@ -4,10 +4,12 @@
 - `drl.networks`: the MLP, the actor and the critic, the soft target update;
 - `drl.buffer`: the replay memory;
 - `drl.ddpg`: the configuration (Table IV) and the agent's update (Algorithm 1);
-- `drl.runs`: the training loop, its run directory, loading a trained agent, greedy rollouts.
+- `drl.runs`: the training loop, its run directory, loading a trained agent, greedy rollouts;
+- `drl.tensorboard_log`: the training curves as TensorBoard scalars (the optional extra).
 
 Code outside `drl` imports from here: ``from drl import DDPGConfig, train, greedy_plan``. The
-agent's names load their modules (and torch) on first use, so that ``import drl`` stays light.
+package's names are listed once, in `_EXPORTS` by the module that defines them (``__all__`` is
+made from it); each loads its module (and torch) on first use, so that ``import drl`` stays light.
 
 Importing `drl` registers the environment with gymnasium as ``uavmec/UavMec-v0``::
 
@@ -20,66 +22,42 @@ Importing `drl` registers the environment with gymnasium as ``uavmec/UavMec-v0``
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING
 
 import gymnasium as gym
 
-from drl.env import (
-    DEFAULT_MAX_SLOTS,
-    ENV_ID,
-    SILENCE_THRESHOLD,
-    ActionLayout,
-    ObservationLayout,
-    UavMecEnv,
-    action_size,
-    observation_size,
-)
+from drl.env import ENV_ID
 
 if ENV_ID not in gym.registry:
     gym.register(id=ENV_ID, entry_point="drl.env:UavMecEnv")
 
-if TYPE_CHECKING:
-    from drl.buffer import ReplayBatch, ReplayBuffer
-    from drl.ddpg import DDPGAgent, DDPGConfig, noise_scale
-    from drl.networks import MLP, Critic, make_actor, polyak_update
-    from drl.runs import (
-        BEST_POLICY_FILE,
-        CHECKPOINT_FILE,
-        GREEDY_LOG_COLUMNS,
-        GREEDY_LOG_FILE,
-        LOG_COLUMNS,
-        LOG_FILE,
-        POLICY_FILE,
-        GreedyEpisode,
-        TrainedAgent,
-        TrainingDivergedError,
-        TrainingRun,
-        best_greedy_cost,
-        greedy_episode,
-        greedy_plan,
-        load_agent,
-        run_settings,
-        train,
-    )
-
-# The agent's names by the module that defines them, imported on first use (PEP 562).
-_LAZY = {
+# The package's names by the module that defines them, imported on first use (PEP 562).
+_EXPORTS = {
+    "drl.env": (
+        "DEFAULT_MAX_SLOTS",
+        "ENV_ID",
+        "SILENCE_THRESHOLD",
+        "ActionLayout",
+        "ObservationLayout",
+        "UavMecEnv",
+        "action_size",
+        "observation_size",
+    ),
     "drl.buffer": ("ReplayBatch", "ReplayBuffer"),
     "drl.ddpg": ("DDPGAgent", "DDPGConfig", "noise_scale"),
     "drl.networks": ("MLP", "Critic", "make_actor", "polyak_update"),
     "drl.runs": (
+        "BEST_POLICY_FILE",
         "CHECKPOINT_FILE",
         "GREEDY_LOG_COLUMNS",
         "GREEDY_LOG_FILE",
         "LOG_COLUMNS",
         "LOG_FILE",
         "POLICY_FILE",
-        "BEST_POLICY_FILE",
-        "best_greedy_cost",
         "GreedyEpisode",
         "TrainedAgent",
         "TrainingDivergedError",
         "TrainingRun",
+        "best_greedy_cost",
         "greedy_episode",
         "greedy_plan",
         "load_agent",
@@ -87,44 +65,9 @@ _LAZY = {
         "train",
     ),
 }
-_MODULE_OF = {name: module for module, names in _LAZY.items() for name in names}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 
-__all__ = [
-    "BEST_POLICY_FILE",
-    "CHECKPOINT_FILE",
-    "DEFAULT_MAX_SLOTS",
-    "ENV_ID",
-    "GREEDY_LOG_COLUMNS",
-    "GREEDY_LOG_FILE",
-    "LOG_COLUMNS",
-    "LOG_FILE",
-    "MLP",
-    "POLICY_FILE",
-    "SILENCE_THRESHOLD",
-    "ActionLayout",
-    "Critic",
-    "DDPGAgent",
-    "DDPGConfig",
-    "GreedyEpisode",
-    "ObservationLayout",
-    "ReplayBatch",
-    "ReplayBuffer",
-    "TrainedAgent",
-    "TrainingDivergedError",
-    "TrainingRun",
-    "UavMecEnv",
-    "action_size",
-    "best_greedy_cost",
-    "greedy_episode",
-    "greedy_plan",
-    "load_agent",
-    "make_actor",
-    "noise_scale",
-    "observation_size",
-    "polyak_update",
-    "run_settings",
-    "train",
-]
+__all__ = sorted(_MODULE_OF)  # made from `_EXPORTS`, the one list
 
 
 def __getattr__(name: str):

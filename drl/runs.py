@@ -203,14 +203,11 @@ def _figures(evaluation: Evaluation, terminated: bool, steps: int) -> dict:
         end = "energy"  # the UAV's energy budget is spent
     else:
         end = "time"  # truncated at max_slots
-    figures = {
-        "cost": repr(evaluation.cost),
-        "energy_j": repr(evaluation.energy_j),
-        "delay_s": repr(evaluation.delay_s),
-        "unfinished_bits": repr(evaluation.unfinished_bits),
-    }
-    for kind, report in evaluation.violations.items():
-        figures[f"violations_{kind}"] = report.slots
+    as_json = evaluation.to_dict()  # the logs name figures as the model's JSON does (energy_j)
+    names = ("cost", "energy_j", "delay_s", "unfinished_bits")
+    figures = {name: repr(as_json[name]) for name in names}
+    for kind, report in as_json["violations"].items():
+        figures[f"violations_{kind}"] = report["slots"]
     figures.update(steps=steps, end=end)
     return figures
 
@@ -621,6 +618,7 @@ def train(
     overwrite: bool = False,
     progress: bool = True,
     callback: Callable[[dict], bool | None] | None = None,
+    tensorboard=None,
 ) -> TrainingRun:
     """Train the DDPG-based TDRA agent (Algorithm 1) and keep the run in `out_dir`.
 
@@ -659,6 +657,9 @@ def train(
         written. Returning False stops the run after that episode, with a checkpoint. An
         exception from it propagates as an interruption would: the run resumes from its last
         checkpoint.
+    tensorboard : str or Path, optional
+        Also write the logs' curves as TensorBoard scalars into this directory (see
+        `drl.tensorboard_log`; the run is the same without). Needs the ``tensorboard`` extra.
 
     Returns
     -------
@@ -672,31 +673,136 @@ def train(
         See `out_dir` and `resume`.
     OSError
         A file that cannot be written, naming it (a full disk: see `out_dir`).
+    ImportError
+        With `tensorboard` but no ``tensorboard`` package, before anything is written.
     """
     if resume and overwrite:
         raise ValueError("resume and overwrite exclude each other (--resume, --force)")
+    if tensorboard is not None:
+        from drl.tensorboard_log import summary_writer_class
+
+        summary_writer_class()  # refuse a missing package before any training
     with run_lock(out_dir):
         _remove_stale_temporaries(Path(out_dir))
         return _train(scenario, scheme, config, Path(out_dir), resume=resume,
-                      overwrite=overwrite, progress=progress, callback=callback)  # fmt: skip
+                      overwrite=overwrite, progress=progress, callback=callback,
+                      tensorboard=tensorboard)  # fmt: skip
 
 
-def _train(scenario, scheme, config, out: Path, *, resume, overwrite, progress,
-           callback) -> TrainingRun:  # fmt: skip
-    """`train` in its locked directory."""
-    scenario = Scenario() if scenario is None else scenario
-    checkpoint_path = out / CHECKPOINT_FILE
-    log = CsvLog(out / LOG_FILE, LOG_COLUMNS)
-    greedy_log = CsvLog(out / GREEDY_LOG_FILE, GREEDY_LOG_COLUMNS)
+def _train(scenario, scheme, config, out: Path, *, resume, overwrite, progress, callback,
+           tensorboard=None) -> TrainingRun:  # fmt: skip
+    """`train` in its locked directory: set up, resume or start, collect, and hand over."""
+    run = _set_up(Scenario() if scenario is None else scenario, scheme, config, out, resume)
+    if resume:
+        _resume(run)
+    else:
+        _start(run, overwrite)
+    run.logs.open(f"DDPG {scheme}", config.episodes, run.episodes_done, progress, tensorboard)
+    run.started = time.perf_counter() - run.wall_time_s
+    try:
+        if run.vector_loop is None:
+            _train_one_env(run, callback)
+        else:
+            _train_vectorised(run, callback)
+        run.logs.close_bar()
+    finally:
+        run.logs.close_tensorboard()
+    agent = load_agent(out / POLICY_FILE, config.device, check_manifest=False)  # just written
+    return TrainingRun(out, run.episodes_done, run.steps, agent)
+
+
+class _Logs:
+    """A run's logs: log.csv and greedy.csv, the progress bar with the running return and cost
+    (means of the last 10 episodes) and, where asked, TensorBoard's scalars."""
+
+    def __init__(self, out: Path) -> None:
+        self.log = CsvLog(out / LOG_FILE, LOG_COLUMNS)
+        self.greedy = CsvLog(out / GREEDY_LOG_FILE, GREEDY_LOG_COLUMNS)
+        self.recent_returns: deque[float] = deque(maxlen=10)
+        self.recent_costs: deque[float] = deque(maxlen=10)
+        self.bar = None
+        self.tensorboard = None
+
+    def open(self, desc: str, total: int, initial: int, progress: bool, tensorboard) -> None:
+        """Show the progress bar and, with a `tensorboard` directory, open its event file."""
+        self.bar = tqdm(total=total, initial=initial, desc=desc, unit="episode",
+                        disable=not progress)  # fmt: skip
+        if tensorboard is not None:
+            from drl.tensorboard_log import TensorBoardLog
+
+            self.tensorboard = TensorBoardLog(tensorboard)
+
+    def episode(self, row: dict, episode_return: float, cost: float) -> None:
+        """Log a training episode's row."""
+        self.log.append(row)
+        if self.tensorboard is not None:
+            self.tensorboard.episode(row)
+        self.recent_returns.append(episode_return)
+        self.recent_costs.append(cost)
+        self.bar.update()
+
+    def show_means(self) -> None:
+        self.bar.set_postfix({"return": f"{np.mean(self.recent_returns):.4g}",
+                              "cost": f"{np.mean(self.recent_costs):.4g}"})  # fmt: skip
+
+    def greedy_episode(self, row: dict) -> bool:
+        """Log a checkpoint's greedy row; whether its plan is the cheapest feasible one yet."""
+        best_before = best_greedy_cost(self.greedy.rows)
+        self.greedy.append(row)
+        if self.tensorboard is not None:
+            self.tensorboard.greedy(row)
+        return best_greedy_cost([row]) < best_before
+
+    def close_bar(self) -> None:
+        self.bar.close()
+
+    def close_tensorboard(self) -> None:
+        if self.tensorboard is not None:
+            self.tensorboard.close()
+
+
+@dataclass(eq=False)
+class _Run:
+    """A run in training: what it trains, its random streams, its counters and its logs."""
+
+    out: Path
+    scenario: Scenario
+    scheme: str
+    config: DDPGConfig
+    agent: DDPGAgent
+    buffer: ReplayBuffer
+    noise_rng: np.random.Generator
+    env: UavMecEnv | None  # the paper's loop, one environment
+    vector_loop: _VectorLoop | None  # the vectorised loop (`num_envs` > 1)
+    logs: _Logs
+    started_with: dict  # what config.json records
+    episodes_done: int = 0
+    steps: int = 0
+    wall_time_s: float = 0.0
+    started: float = 0.0  # `time.perf_counter()` at the run's start, as if never interrupted
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / CHECKPOINT_FILE
+
+    @property
+    def replay_executed(self) -> bool:
+        """Whether transitions store the action the safety layer played."""
+        return self.config.shield == "safe" and self.config.replay_action == "executed"
+
+
+def _set_up(scenario, scheme, config, out: Path, resume: bool) -> _Run:
+    """A new run's environment(s), agent and replay buffer, every random stream from the seed:
+    torch's for the networks' initialisation, and one numpy generator each for the noise, the
+    replay sampling and the environment. A disk without room for its checkpoints is refused."""
     k = scenario.num_users
     vectorised = config.num_envs > 1
     env = None if vectorised else environment_of(config, scenario, scheme,
                                                   random_layout=config.random_layout)  # fmt: skip
-    # Every random stream comes from the seed: torch's for the networks' initialisation, and
-    # one numpy generator each for the noise, the replay sampling and the environment.
     torch.manual_seed(config.seed)
     noise_seed, replay_seed, env_seed = np.random.SeedSequence(config.seed).spawn(3)
     noise_rng = np.random.default_rng(noise_seed)
+    vector_loop = None
     if vectorised:
         envs = vector_environment_of(config, scenario, scheme)
         vector_loop = _VectorLoop(envs, env_seed, torch.device(config.device))
@@ -706,254 +812,264 @@ def _train(scenario, scheme, config, out: Path, *, resume, overwrite, progress,
     agent = DDPGAgent(inputs, action_size(k), config)
     if config.initial_policy is not None:
         _start_from_policy(agent, Path(config.initial_policy), scenario, config, resume=resume)
-    buffer = ReplayBuffer(
-        config.buffer_size,
-        inputs,
-        action_size(k),
-        np.random.default_rng(replay_seed),
-        config.device,
-    )
+    buffer = ReplayBuffer(config.buffer_size, inputs, action_size(k),
+                          np.random.default_rng(replay_seed), config.device)  # fmt: skip
     _check_disk_space(out, agent, buffer)
-    episodes_done, steps, wall_time_s = 0, 0, 0.0
     started_with = {"scheme": scheme, "config": config.to_dict()}  # config.json of a new run
-    if resume:
-        if not checkpoint_path.exists():
-            raise FileNotFoundError(_nothing_to_resume(out))
-        saved = read_saved(checkpoint_path, config.device, entries=_CHECKPOINT_ENTRIES)
-        started_with = _check_run_files(out, saved)
-        _check_same_run(saved, scenario, scheme, config)
-        agent.load_state_dict(saved["agent"])
-        buffer.load_state_dict(saved["replay_buffer"])
-        noise_rng.bit_generator.state = saved["rng"]["noise"]
-        buffer.rng.bit_generator.state = saved["rng"]["replay"]
-        if vectorised:
-            vector_loop.load_state_dict(saved["vector_loop"])
-        else:
-            env.np_random.bit_generator.state = saved["rng"]["env"]
-        torch.set_rng_state(saved["rng"]["torch"])
-        episodes_done, steps = int(saved["episodes"]), int(saved["steps"])
-        wall_time_s = float(saved["wall_time_s"])
-        log.load(up_to_episode=episodes_done)
-        greedy_log.load(up_to_episode=episodes_done)
-        _mend_best_policy(out, greedy_log.rows, episodes_done)
+    return _Run(out, scenario, scheme, config, agent, buffer, noise_rng, env, vector_loop,
+                _Logs(out), started_with)  # fmt: skip
+
+
+def _resume(run: _Run) -> None:
+    """Continue `run` from its checkpoint: its files checked, then the agent, the replay
+    buffer, every random state, the counters and the logs (cut back to the checkpoint)."""
+    if not run.checkpoint_path.exists():
+        raise FileNotFoundError(_nothing_to_resume(run.out))
+    saved = read_saved(run.checkpoint_path, run.config.device, entries=_CHECKPOINT_ENTRIES)
+    run.started_with = _check_run_files(run.out, saved)
+    _check_same_run(saved, run.scenario, run.scheme, run.config)
+    run.agent.load_state_dict(saved["agent"])
+    run.buffer.load_state_dict(saved["replay_buffer"])
+    run.noise_rng.bit_generator.state = saved["rng"]["noise"]
+    run.buffer.rng.bit_generator.state = saved["rng"]["replay"]
+    if run.vector_loop is not None:
+        run.vector_loop.load_state_dict(saved["vector_loop"])
     else:
-        if checkpoint_path.exists() and not overwrite:
-            raise FileExistsError(
-                f"{out} holds a run; resume it (--resume, resume=True), start it over (--force, "
-                "overwrite=True) or choose another directory"
-            )
-        if overwrite:
-            # The checkpoint first: stopped here, the directory is a run without one, which a
-            # new run starts over.
-            for name in (CHECKPOINT_FILE, POLICY_FILE, BEST_POLICY_FILE):
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(out / name)
-        if log.path.exists() or greedy_log.path.exists():
-            # Stopped before its first checkpoint: nothing to resume, so start over cleanly.
-            log._write()
-            greedy_log._write()
-        with _naming(out / SCENARIO_FILE):
-            save_scenario(scenario, out / SCENARIO_FILE, overwrite=True)
-        with _naming(out / CONFIG_FILE):
-            atomic_write_text(out / CONFIG_FILE, json_text(started_with, indent=2))
+        run.env.np_random.bit_generator.state = saved["rng"]["env"]
+    torch.set_rng_state(saved["rng"]["torch"])
+    run.episodes_done, run.steps = int(saved["episodes"]), int(saved["steps"])
+    run.wall_time_s = float(saved["wall_time_s"])
+    run.logs.log.load(up_to_episode=run.episodes_done)
+    run.logs.greedy.load(up_to_episode=run.episodes_done)
+    _mend_best_policy(run.out, run.logs.greedy.rows, run.episodes_done)
 
-    def checkpoint() -> None:
-        """Save checkpoint.pt and policy.pt, and log the greedy policy's episode."""
-        _save(
-            out,
-            agent=agent,
-            buffer=buffer,
-            rng={
-                "noise": noise_rng.bit_generator.state,
-                "replay": buffer.rng.bit_generator.state,
-                "env": None if vectorised else env.np_random.bit_generator.state,
-                "torch": torch.get_rng_state(),
-            },
-            counters={"episodes": episodes_done, "steps": steps, "wall_time_s": wall_time_s},
-            scenario=scenario,
-            scheme=scheme,
-            config=config,
-            extra={
-                "started_with": started_with,
-                **({"vector_loop": vector_loop.state_dict()} if vectorised else {}),
-            },
+
+def _start(run: _Run, overwrite: bool) -> None:
+    """Start a new run in its directory: refuse a run there (unless `overwrite`, which removes
+    its checkpoint and policies), and write what the run starts with."""
+    out, log, greedy_log = run.out, run.logs.log, run.logs.greedy
+    if run.checkpoint_path.exists() and not overwrite:
+        raise FileExistsError(
+            f"{out} holds a run; resume it (--resume, resume=True), start it over (--force, "
+            "overwrite=True) or choose another directory"
         )
-        # On its own environment and the scenario's layout (or the validation layouts): no
-        # random stream is touched.
-        row = {"episode": episodes_done, **_greedy_figures(agent, scenario, scheme, config)}
-        best_before = best_greedy_cost(greedy_log.rows)
-        greedy_log.append(row)
-        if best_greedy_cost([row]) < best_before:
-            _keep_best_policy(out)
+    if overwrite:
+        # The checkpoint first: stopped here, the directory is a run without one, which a new
+        # run starts over.
+        for name in (CHECKPOINT_FILE, POLICY_FILE, BEST_POLICY_FILE):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(out / name)
+    if log.path.exists() or greedy_log.path.exists():
+        # Stopped before its first checkpoint: nothing to resume, so start over cleanly.
+        log._write()
+        greedy_log._write()
+    with _naming(out / SCENARIO_FILE):
+        save_scenario(run.scenario, out / SCENARIO_FILE, overwrite=True)
+    with _naming(out / CONFIG_FILE):
+        atomic_write_text(out / CONFIG_FILE, json_text(run.started_with, indent=2))
 
-    bar = tqdm(
-        total=config.episodes,
-        initial=episodes_done,
-        desc=f"DDPG {scheme}",
-        unit="episode",
-        disable=not progress,
+
+def _checkpoint(run: _Run) -> None:
+    """Save checkpoint.pt and policy.pt, and log the greedy policy's episode (on its own
+    environment and the scenario's layout, or the validation layouts: no random stream is
+    touched), keeping its policy as best_policy.pt if its plan is the cheapest feasible yet."""
+    vectorised = run.vector_loop is not None
+    _save(
+        run.out,
+        agent=run.agent,
+        buffer=run.buffer,
+        rng={
+            "noise": run.noise_rng.bit_generator.state,
+            "replay": run.buffer.rng.bit_generator.state,
+            "env": None if vectorised else run.env.np_random.bit_generator.state,
+            "torch": torch.get_rng_state(),
+        },
+        counters={
+            "episodes": run.episodes_done,
+            "steps": run.steps,
+            "wall_time_s": run.wall_time_s,
+        },
+        scenario=run.scenario,
+        scheme=run.scheme,
+        config=run.config,
+        extra={
+            "started_with": run.started_with,
+            **({"vector_loop": run.vector_loop.state_dict()} if vectorised else {}),
+        },
     )
-    recent_returns: deque[float] = deque(maxlen=10)
-    recent_costs: deque[float] = deque(maxlen=10)
-    started = time.perf_counter() - wall_time_s
-    zero = torch.zeros((), device=agent.device)
-    replay_executed = config.shield == "safe" and config.replay_action == "executed"
-    # The paper's loop, one environment; with `num_envs` > 1 the vectorised loop further down.
-    for episode in range(episodes_done, config.episodes if not vectorised else 0):
-        noise_std = noise_scale(config, episode)
-        observation, _ = env.reset()
-        episode_return = 0.0
-        clipped_altitude = clipped_area = 0
-        shield_counts = dict.fromkeys(SHIELD_COUNTS, 0)
-        episode_steps = 0
-        diverged = False
-        critic_loss_sum, actor_loss_sum, updates = zero.clone(), zero.clone(), 0
-        while True:
-            # Collect: a(n) = mu(s(n)) + N_n, clipped to [0, 1], played for one slot.
-            action = agent.explore(observation, noise_std, noise_rng)
-            if not np.isfinite(action).all():
-                diverged = True  # the networks hold NaN: stop the episode, report below
-                break
-            next_observation, reward, terminated, truncated, info = env.step(action)
-            # Store (s(n), a(n), r(n), s(n+1)); a time limit is not a terminal state. Under the
-            # safety layer a(n) is the proposed action or the one the layer played.
-            stored = info["executed_action"] if replay_executed else action
-            buffer.add(observation, stored, reward, next_observation, terminated)
-            # Update the critic, the actor and the targets on a random mini-batch.
-            if len(buffer) >= config.learning_starts:
-                critic_loss, actor_loss = agent.update(
-                    buffer.sample(config.batch_size),
-                    update_actor=episode >= config.critic_warmup_episodes,
-                )
-                critic_loss_sum += critic_loss
-                actor_loss_sum += actor_loss
-                updates += 1
-            episode_return += reward
-            episode_steps += 1
-            clipped_altitude += info["clipped_altitude"]
-            clipped_area += info["clipped_area"]
-            for key in SHIELD_COUNTS:
-                shield_counts[key] += info.get(key, 0)
-            observation = next_observation
-            if terminated or truncated:
-                break
+    figures = _greedy_figures(run.agent, run.scenario, run.scheme, run.config)
+    if run.logs.greedy_episode({"episode": run.episodes_done, **figures}):
+        _keep_best_policy(run.out)
 
-        # Check: the losses cross to the host once per episode, not once per step.
-        critic_loss_mean, actor_loss_mean = (
-            torch.stack([critic_loss_sum, actor_loss_sum]) / max(updates, 1)
-        ).tolist()
-        finite = (critic_loss_mean, actor_loss_mean, episode_return)
-        if diverged or not all(map(math.isfinite, finite)):
-            kept = _kept(checkpoint_path, episodes_done)
+
+def _log_episode(run: _Run, episode_return: float, evaluation: Evaluation, terminated: bool,
+                 episode_steps: int, counts: dict, noise_std: float,
+                 loss_means) -> dict:  # fmt: skip
+    """Count the episode just ended and log it as `evaluate` judges its plan (`loss_means`:
+    the mean critic and actor losses, None before the first update); its log row."""
+    run.episodes_done += 1
+    run.steps += episode_steps
+    run.wall_time_s = time.perf_counter() - run.started
+    row = {
+        "episode": run.episodes_done,
+        "return": repr(episode_return),
+        **_figures(evaluation, terminated, episode_steps),
+        **counts,
+        "noise_scale": repr(noise_std),
+        "critic_loss": "" if loss_means is None else repr(loss_means[0]),
+        "actor_loss": "" if loss_means is None else repr(loss_means[1]),
+        "wall_time_s": f"{run.wall_time_s:.3f}",
+    }
+    run.logs.episode(row, episode_return, evaluation.cost)
+    return row
+
+
+class _Episode(NamedTuple):
+    """What an episode of the paper's loop leaves for its log row."""
+
+    episode_return: float
+    steps: int
+    counts: dict  # `_VECTOR_COUNTS`, summed from the steps' info
+    loss_means: tuple[float, float] | None  # None without updates
+    terminated: bool
+    diverged: bool  # the actor's action was not finite: the episode stopped there
+
+
+def _play_episode(run: _Run, episode: int, noise_std: float) -> _Episode:
+    """One episode in one environment, each slot as Algorithm 1 has it: collect, store, and
+    update the critic, the actor and the targets."""
+    config, agent, env, buffer = run.config, run.agent, run.env, run.buffer
+    observation, _ = env.reset()
+    episode_return, episode_steps, terminated, diverged = 0.0, 0, False, False
+    counts = dict.fromkeys(_VECTOR_COUNTS, 0)
+    zero = torch.zeros((), device=agent.device)
+    critic_loss_sum, actor_loss_sum, updates = zero.clone(), zero.clone(), 0
+    while True:
+        # Collect: a(n) = mu(s(n)) + N_n, clipped to [0, 1], played for one slot.
+        action = agent.explore(observation, noise_std, run.noise_rng)
+        if not np.isfinite(action).all():
+            diverged = True  # the networks hold NaN: stop the episode, report it
+            break
+        next_observation, reward, terminated, truncated, info = env.step(action)
+        # Store (s(n), a(n), r(n), s(n+1)); a time limit is not a terminal state. Under the
+        # safety layer a(n) is the proposed action or the one the layer played.
+        stored = info["executed_action"] if run.replay_executed else action
+        buffer.add(observation, stored, reward, next_observation, terminated)
+        # Update the critic, the actor and the targets on a random mini-batch.
+        if len(buffer) >= config.learning_starts:
+            critic_loss, actor_loss = agent.update(
+                buffer.sample(config.batch_size),
+                update_actor=episode >= config.critic_warmup_episodes,
+            )
+            critic_loss_sum += critic_loss
+            actor_loss_sum += actor_loss
+            updates += 1
+        episode_return += reward
+        episode_steps += 1
+        counts["clipped_altitude"] += info["clipped_altitude"]
+        counts["clipped_area"] += info["clipped_area"]
+        for key in SHIELD_COUNTS:
+            counts[key] += info.get(key, 0)
+        observation = next_observation
+        if terminated or truncated:
+            break
+    # The losses cross to the host once per episode, not once per step.
+    loss_means = tuple((torch.stack([critic_loss_sum, actor_loss_sum]) / max(updates, 1)).tolist())
+    return _Episode(episode_return, episode_steps, counts, loss_means if updates else None,
+                    terminated, diverged)  # fmt: skip
+
+
+def _train_one_env(run: _Run, callback) -> None:
+    """The paper's loop, one environment: play an episode, check it, log it, and checkpoint
+    every `checkpoint_every` episodes, at the end and where `callback` stops the run."""
+    config = run.config
+    for episode in range(run.episodes_done, config.episodes):
+        noise_std = noise_scale(config, episode)
+        played = _play_episode(run, episode, noise_std)
+        critic_loss_mean, actor_loss_mean = played.loss_means or (0.0, 0.0)
+        if played.diverged or not all(
+            map(math.isfinite, (critic_loss_mean, actor_loss_mean, played.episode_return))
+        ):
             raise TrainingDivergedError(
                 f"training diverged in episode {episode + 1}: critic loss {critic_loss_mean}, "
-                f"actor loss {actor_loss_mean}, return {episode_return}; the run stopped and "
-                f"{kept}. Lower the learning rates or check the rewards."
+                f"actor loss {actor_loss_mean}, return {played.episode_return}; the run stopped "
+                f"and {_kept(run.checkpoint_path, run.episodes_done)}. Lower the learning rates "
+                "or check the rewards."
             )
-
-        # Log the episode as `evaluate` judges its plan.
-        evaluation = env.episode_evaluation()
-        episodes_done = episode + 1
-        steps += episode_steps
-        wall_time_s = time.perf_counter() - started
-        row = {
-            "episode": episodes_done,
-            "return": repr(episode_return),
-            **_figures(evaluation, terminated, episode_steps),
-            "clipped_altitude": clipped_altitude,
-            "clipped_area": clipped_area,
-            **shield_counts,
-            "noise_scale": repr(noise_std),
-            "critic_loss": repr(critic_loss_mean) if updates else "",
-            "actor_loss": repr(actor_loss_mean) if updates else "",
-            "wall_time_s": f"{wall_time_s:.3f}",
-        }
-        log.append(row)
-        recent_returns.append(episode_return)
-        recent_costs.append(evaluation.cost)
-        bar.update()
-        bar.set_postfix(
-            {"return": f"{np.mean(recent_returns):.4g}", "cost": f"{np.mean(recent_costs):.4g}"}
-        )
-
-        # Checkpoint every `checkpoint_every` episodes and at the end.
-        due = episodes_done % config.checkpoint_every == 0 or episodes_done == config.episodes
+        row = _log_episode(run, played.episode_return, run.env.episode_evaluation(),
+                           played.terminated, played.steps, played.counts, noise_std,
+                           played.loss_means)  # fmt: skip
+        run.logs.show_means()
+        due = run.episodes_done % config.checkpoint_every == 0
+        due = due or run.episodes_done == config.episodes
         if due:
-            checkpoint()
+            _checkpoint(run)
         if callback is not None and callback(row) is False:
             if not due:
-                checkpoint()
+                _checkpoint(run)
             break
 
-    # The vectorised loop: each step plays a slot in every environment, stores the N
-    # transitions and makes one update; an episode is logged when it ends, in any environment.
-    stopped = not vectorised
-    while not stopped and episodes_done < config.episodes:
-        noise_std = noise_scale(config, episodes_done)
-        observation = vector_loop.observation
-        action = agent.explore_batch(observation, noise_std, noise_rng)
-        if not np.isfinite(action).all():
-            raise TrainingDivergedError(
-                f"training diverged after episode {episodes_done}: the actor's actions are not "
-                f"finite; the run stopped and {_kept(checkpoint_path, episodes_done)}. Lower "
-                "the learning rates or check the rewards."
+
+def _vector_step(run: _Run, noise_std: float):
+    """One step of every environment: collect, store the N transitions, make one update and
+    tally; the environments' `terminated` and `ended` flags and the step's info."""
+    config, agent, loop = run.config, run.agent, run.vector_loop
+    observation = loop.observation
+    action = agent.explore_batch(observation, noise_std, run.noise_rng)
+    if not np.isfinite(action).all():
+        raise TrainingDivergedError(
+            f"training diverged after episode {run.episodes_done}: the actor's actions are not "
+            f"finite; the run stopped and {_kept(run.checkpoint_path, run.episodes_done)}. "
+            "Lower the learning rates or check the rewards."
+        )
+    next_observation, reward, terminated, truncated, info = loop.envs.step(action)
+    ended = terminated | truncated
+    final = stored_next_observation(ended, next_observation, info)
+    stored = info["executed_action"] if run.replay_executed else action
+    run.buffer.add_batch(observation, stored, reward, final, terminated)
+    losses = None
+    if len(run.buffer) >= config.learning_starts:
+        losses = torch.stack(
+            agent.update(
+                run.buffer.sample(config.batch_size),
+                update_actor=run.episodes_done >= config.critic_warmup_episodes,
             )
-        next_observation, reward, terminated, truncated, info = envs.step(action)
-        ended = terminated | truncated
-        final = stored_next_observation(ended, next_observation, info)
-        stored = info["executed_action"] if replay_executed else action
-        buffer.add_batch(observation, stored, reward, final, terminated)
-        losses = None
-        if len(buffer) >= config.learning_starts:
-            losses = torch.stack(
-                agent.update(
-                    buffer.sample(config.batch_size),
-                    update_actor=episodes_done >= config.critic_warmup_episodes,
-                )
-            )
-        vector_loop.tally(next_observation, reward, info, losses)
+        )
+    loop.tally(next_observation, reward, info, losses)
+    return terminated, ended, info
+
+
+def _train_vectorised(run: _Run, callback) -> None:
+    """The vectorised loop: each step plays a slot in every environment, stores the N
+    transitions and makes one update; an episode is logged when it ends, in any environment,
+    and a checkpoint follows the step where one is due, the run ends or `callback` stops it."""
+    config = run.config
+    stopped = False
+    while not stopped and run.episodes_done < config.episodes:
+        noise_std = noise_scale(config, run.episodes_done)
+        terminated, ended, info = _vector_step(run, noise_std)
         due = False
         for i in np.flatnonzero(ended):
-            episode_return, episode_steps, counts, loss_means = vector_loop.finish(i)
-            if episodes_done == config.episodes or stopped:
+            episode_return, episode_steps, counts, loss_means = run.vector_loop.finish(i)
+            if run.episodes_done == config.episodes or stopped:
                 continue  # ended beside the run's last episode: not part of the run
             if not all(map(math.isfinite, (*(loss_means or ()), episode_return))):
                 raise TrainingDivergedError(
-                    f"training diverged in episode {episodes_done + 1}: losses (critic, actor) "
-                    f"{loss_means}, return {episode_return}; the run stopped and "
-                    f"{_kept(checkpoint_path, episodes_done)}. Lower the learning rates or "
-                    "check the rewards."
+                    f"training diverged in episode {run.episodes_done + 1}: losses (critic, "
+                    f"actor) {loss_means}, return {episode_return}; the run stopped and "
+                    f"{_kept(run.checkpoint_path, run.episodes_done)}. Lower the learning rates "
+                    "or check the rewards."
                 )
-            evaluation = info["final_evaluation"][i]
-            episodes_done += 1
-            steps += episode_steps
-            wall_time_s = time.perf_counter() - started
-            row = {
-                "episode": episodes_done,
-                "return": repr(episode_return),
-                **_figures(evaluation, bool(terminated[i]), episode_steps),
-                **counts,
-                "noise_scale": repr(noise_std),
-                "critic_loss": "" if loss_means is None else repr(loss_means[0]),
-                "actor_loss": "" if loss_means is None else repr(loss_means[1]),
-                "wall_time_s": f"{wall_time_s:.3f}",
-            }
-            log.append(row)
-            recent_returns.append(episode_return)
-            recent_costs.append(evaluation.cost)
-            bar.update()
-            due |= episodes_done % config.checkpoint_every == 0
+            row = _log_episode(run, episode_return, info["final_evaluation"][i],
+                               bool(terminated[i]), episode_steps, counts, noise_std,
+                               loss_means)  # fmt: skip
+            due |= run.episodes_done % config.checkpoint_every == 0
             if callback is not None and callback(row) is False:
                 stopped = True
         if ended.any():
-            bar.set_postfix(
-                {"return": f"{np.mean(recent_returns):.4g}", "cost": f"{np.mean(recent_costs):.4g}"}
-            )
-        if due or stopped or episodes_done == config.episodes:
-            checkpoint()
-    bar.close()
-    agent = load_agent(out / POLICY_FILE, config.device, check_manifest=False)  # just written
-    return TrainingRun(out, episodes_done, steps, agent)
+            run.logs.show_means()
+        if due or stopped or run.episodes_done == config.episodes:
+            _checkpoint(run)
 
 
 def _kept(checkpoint_path: Path, episodes_done: int) -> str:

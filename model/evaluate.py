@@ -44,10 +44,13 @@ from model.transition import (
 )
 
 __all__ = [
+    "FIGURES",
     "MAX_EVALUATION_BYTES",
+    "TABLE_COLUMNS",
     "VIOLATION_KINDS",
     "ConstraintReport",
     "Evaluation",
+    "Figure",
     "Rollout",
     "evaluate",
     "rollout",
@@ -198,9 +201,45 @@ class ConstraintReport:
     unit: str
 
 
+class Figure(NamedTuple):
+    """One scalar figure of an `Evaluation`: the name of its field (also its key in
+    `Evaluation.to_dict`) and its column in a study's table (runs.csv), None where the table does
+    not report it."""
+
+    name: str
+    column: str | None
+
+
+# The scalar figures of an evaluation, in the order both forms write them: the one list the JSON
+# (`Evaluation.to_dict`) and the table row (`Evaluation.table_row`) are derived from.
+FIGURES = (
+    Figure("cost", "cost"),
+    Figure("energy_j", "energy_J"),
+    Figure("delay_s", "delay_s"),
+    Figure("unfinished_bits", "unfinished_bits"),
+    Figure("uav_energy_j", "uav_energy_J"),
+    Figure("uav_flight_energy_j", None),
+    Figure("uav_computing_energy_j", None),
+)
+
+# The columns of `Evaluation.table_row`, in order: a study's runs.csv columns for a plan.
+TABLE_COLUMNS = (
+    *(figure.column for figure in FIGURES if figure.column is not None),
+    *(f"violations_{kind}" for kind in VIOLATION_KINDS),
+    "feasible",
+    "num_slots",
+)
+
+
 @dataclass(frozen=True, eq=False)
 class Evaluation:
-    """What `evaluate` reports about a plan."""
+    """What `evaluate` reports about a plan.
+
+    It is written out in two forms, both derived from `FIGURES`: `to_dict`, the JSON of
+    ``uavmec evaluate --json`` (a published interface: its keys are the field names, e.g.
+    ``energy_j``), and `table_row`, a row of a study's table (runs.csv: the columns
+    `TABLE_COLUMNS`, e.g. ``energy_J``).
+    """
 
     scheme: str
     num_slots: int
@@ -229,19 +268,29 @@ class Evaluation:
         """Slots summed over every constraint kind."""
         return sum(report.slots for report in self.violations.values())
 
+    def table_row(self) -> dict:
+        """The row of a study's table (runs.csv) for this plan: the `TABLE_COLUMNS`."""
+        row = {
+            figure.column: getattr(self, figure.name)
+            for figure in FIGURES
+            if figure.column is not None
+        }
+        for kind in VIOLATION_KINDS:
+            row[f"violations_{kind}"] = self.violations[kind].slots
+        row["feasible"] = self.feasible
+        row["num_slots"] = self.num_slots
+        return row
+
     def to_dict(self) -> dict:
-        """Plain numbers for JSON; `cost` at the top level."""
+        """Plain numbers for JSON (``uavmec evaluate --json``); `cost` at the top level, every
+        figure of `FIGURES` under its field's name."""
+        figures = {figure.name: getattr(self, figure.name) for figure in FIGURES}
         return {
-            "cost": self.cost,
+            "cost": figures.pop("cost"),
             "scheme": self.scheme,
             "feasible": self.feasible,
             "num_slots": self.num_slots,
-            "energy_j": self.energy_j,
-            "delay_s": self.delay_s,
-            "unfinished_bits": self.unfinished_bits,
-            "uav_energy_j": self.uav_energy_j,
-            "uav_flight_energy_j": self.uav_flight_energy_j,
-            "uav_computing_energy_j": self.uav_computing_energy_j,
+            **figures,
             "user_energy_j": self.user_energy_j.tolist(),
             "user_delay_s": self.user_delay_s.tolist(),
             "user_unfinished_bits": self.user_unfinished_bits.tolist(),

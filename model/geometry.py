@@ -7,6 +7,7 @@ carry their coordinates in the last axis.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -313,3 +314,41 @@ def speed_mps(position_m, next_position_m, slot_s):
     """Speed v(n) = ||q_S(n+1) - q_S(n)|| / delta_t of a straight flight over one slot. [m/s]"""
     d = np.asarray(next_position_m, dtype=float) - np.asarray(position_m, dtype=float)
     return np.sqrt(np.add.reduce(d * d, axis=-1)) * (1.0 / slot_s)
+
+
+@dataclass(frozen=True, eq=False)
+class EveDisk:
+    """The eavesdropper's disk: E is somewhere within `radius_m` (r_E) of `centre_xy_m` at
+    altitude `altitude_m` (z_E). `Scenario.eve_disk` makes it; the distances to it are the
+    functions above, with the disk passed whole."""
+
+    centre_xy_m: np.ndarray  # (2,) [m]
+    radius_m: float  # r_E [m]
+    altitude_m: float  # z_E [m]
+
+    def distance_m(self, position_m):
+        """`distance_to_disk_m` from `position_m` to this disk. [m]"""
+        return distance_to_disk_m(position_m, self.centre_xy_m, self.radius_m, self.altitude_m)
+
+    def distance_gradient(self, position_m):
+        """`distance_to_disk_gradient` at `position_m`. [1]"""
+        return distance_to_disk_gradient(
+            position_m, self.centre_xy_m, self.radius_m, self.altitude_m
+        )
+
+    def horizontal_bounds_m(self, point_xy_m):
+        """`disk_distance_bounds_m` from the ground point(s) `point_xy_m`. [m]"""
+        return disk_distance_bounds_m(point_xy_m, self.centre_xy_m, self.radius_m)
+
+    def segment_closest_point_m(self, start_m, end_m):
+        """`segment_closest_point_m` of the segment `start_m` -> `end_m`. [m]"""
+        return segment_closest_point_m(
+            start_m, end_m, self.centre_xy_m, self.radius_m, self.altitude_m
+        )
+
+    def segment_distance_m(self, start_m, end_m, *, exact_below_m=math.inf):
+        """`segment_distance_to_disk_m` of the segment `start_m` -> `end_m`. [m]"""
+        return segment_distance_to_disk_m(
+            start_m, end_m, self.centre_xy_m, self.radius_m, self.altitude_m,
+            exact_below_m=exact_below_m,
+        )  # fmt: skip

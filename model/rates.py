@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from model.channel import ground_to_air_gain
-from model.geometry import disk_distance_bounds_m, horizontal_distance_m
+from model.geometry import horizontal_distance_m
 
 
 def sic_decoded_after(gain):
@@ -175,11 +175,10 @@ def eve_channels(scenario, users_xy_m=None) -> EveChannels:
         (..., K, 2) user positions; the scenario's layout by default.
     """
     users = scenario.users_xy if users_xy_m is None else np.asarray(users_xy_m, dtype=float)
-    z_e = scenario.eve_altitude_m
-    user_lb, user_ub = disk_distance_bounds_m(users, scenario.eve_centre, scenario.eve_radius_m)
-    _, jammer_ub = disk_distance_bounds_m(
-        scenario.jammer_xy, scenario.eve_centre, scenario.eve_radius_m
-    )
+    disk = scenario.eve_disk
+    z_e = disk.altitude_m
+    user_lb, user_ub = disk.horizontal_bounds_m(users)
+    _, jammer_ub = disk.horizontal_bounds_m(scenario.jammer_xy)
     # log10(0) = -inf at a distance of zero (or an overflow next to it) is meant: the unbounded
     # gain of the docstring.
     with np.errstate(divide="ignore", over="ignore"):
@@ -191,9 +190,7 @@ def eve_channels(scenario, users_xy_m=None) -> EveChannels:
         jammer_gain_lb=np.broadcast_to(
             ground_to_air_gain(jammer_ub, z_e, scenario), users.shape[:-2]
         ).copy(),
-        weaker_everywhere=weaker_everywhere_in_disk(
-            users, scenario.eve_centre, scenario.eve_radius_m, z_e
-        ),
+        weaker_everywhere=weaker_everywhere_in_disk(users, disk.centre_xy_m, disk.radius_m, z_e),
     )
 
 

@@ -552,16 +552,7 @@ class Scenario:
                 f"[min_altitude_m, max_altitude_m] = [{self.min_altitude_m!r}, "
                 f"{self.max_altitude_m!r}] m"
             )
-        from model.geometry import distance_to_disk_m  # local: geometry imports nothing back
-
-        gap = float(
-            distance_to_disk_m(
-                np.asarray(self.uav_start_m),
-                self.eve_centre,
-                self.eve_radius_m,
-                self.eve_altitude_m,
-            )
-        )
+        gap = float(self.eve_disk.distance_m(np.asarray(self.uav_start_m)))
         if gap < self.min_eve_distance_m:
             raise ScenarioError(
                 f"scenario field 'uav_start_m' = {list(self.uav_start_m)!r} is {gap:.3g} m from "
@@ -592,10 +583,9 @@ class Scenario:
                 "eta_NLoS: a line-of-sight link loses no more than a blocked one, which keeps "
                 "the gain falling with distance and the eavesdropper's worst case a bound)"
             )
-        from model.channel import distance_m, ground_to_air_gain  # local, as geometry below
-        from model.geometry import disk_distance_bounds_m
+        from model.channel import distance_m, ground_to_air_gain  # local, as `eve_disk`
 
-        _, farthest = disk_distance_bounds_m(self.jammer_xy, self.eve_centre, self.eve_radius_m)
+        _, farthest = self.eve_disk.horizontal_bounds_m(self.jammer_xy)
         with np.errstate(divide="ignore", over="ignore"):
             gain = ground_to_air_gain(farthest, self.eve_altitude_m, self)
         if not np.isfinite(gain):
@@ -663,6 +653,13 @@ class Scenario:
     def eve_centre(self) -> np.ndarray:
         """Centre of the eavesdropper's disk as a (2,) array. [m]"""
         return np.asarray(self.eve_centre_xy_m, dtype=float)
+
+    @cached_property
+    def eve_disk(self):
+        """The eavesdropper's disk (centre, r_E, z_E) as one `model.geometry.EveDisk`."""
+        from model.geometry import EveDisk  # local: geometry imports nothing back
+
+        return EveDisk(self.eve_centre, self.eve_radius_m, self.eve_altitude_m)
 
     @cached_property
     def uav_start(self) -> np.ndarray:

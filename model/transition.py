@@ -46,7 +46,7 @@ from model.computing import (
 )
 from model.constraints import SlotViolations
 from model.cost import average_cost
-from model.geometry import horizontal_distance_m, segment_distance_to_disk_m, speed_mps
+from model.geometry import horizontal_distance_m, speed_mps
 from model.propulsion import flight_energy_j, propulsion_power_w
 from model.rates import (
     EveChannels,
@@ -282,10 +282,9 @@ def slot_flows(
     speed = speed_mps(position, next_position, s.slot_s)
     # The whole flight q_S(n) -> q_S(n+1) keeps d_min, not only its end (docs/model.md rule 6); the
     # distance is needed exactly only below d_min, where it is a violation.
-    disk_gap = segment_distance_to_disk_m(
-        position, next_position, s.eve_centre, s.eve_radius_m, s.eve_altitude_m,
-        exact_below_m=s.min_eve_distance_m,
-    )  # fmt: skip
+    disk_gap = s.eve_disk.segment_distance_m(
+        position, next_position, exact_below_m=s.min_eve_distance_m
+    )
     return SlotFlows(
         active=active,
         transmitting=transmitting,

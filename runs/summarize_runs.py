@@ -18,7 +18,6 @@ import pandas as pd
 
 from drl import LOG_FILE, greedy_plan, load_agent
 from model.evaluate import evaluate
-from studies.methods import evaluation_row
 
 RUNS = Path(__file__).resolve().parent
 
@@ -37,7 +36,7 @@ def summarize(run_dir: Path) -> dict:
         "steps": int(log["steps"].sum()),
         "training_min": float(log["wall_time_s"].iloc[-1]) / 60,
     }
-    row.update(evaluation_row(result))  # the columns of every study table
+    row.update(result.table_row())  # the columns of every study table
     return row
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from model.computing import local_bits
 from model.evaluate import Evaluation, evaluate
-from model.geometry import distance_to_disk_m, horizontal_distance_m
+from model.geometry import horizontal_distance_m
 from model.plan import Plan, PlanError
 from model.propulsion import (
     cheapest_propulsion_power_w,
@@ -196,7 +196,7 @@ def fly_and_serve_plan(
     cruise_z = max((s.min_altitude_m, s.max_altitude_m), key=lambda z: abs(z - s.eve_altitude_m))
     waypoints = [np.array([*s.users_xy[k], cruise_z]) for k in _visit_order(s)]
     for k, point in zip(_visit_order(s), waypoints, strict=True):
-        gap = float(distance_to_disk_m(point, s.eve_centre, s.eve_radius_m, s.eve_altitude_m))
+        gap = float(s.eve_disk.distance_m(point))
         if gap < s.min_eve_distance_m:
             raise NoFeasiblePlanError(
                 f"user {k + 1}: hovering above it at {cruise_z} m is {gap:.3g} m from the "
@@ -264,7 +264,7 @@ def loiter_offset_m(scenario, point_m) -> np.ndarray | None:
         moved = point_m + step * direction
         inside = (0.0 <= moved[0] <= s.area_m[0]) and (0.0 <= moved[1] <= s.area_m[1])
         altitude_ok = s.min_altitude_m <= moved[2] <= s.max_altitude_m
-        gap = float(distance_to_disk_m(moved, s.eve_centre, s.eve_radius_m, s.eve_altitude_m))
+        gap = float(s.eve_disk.distance_m(moved))
         if inside and altitude_ok and gap >= s.min_eve_distance_m:
             return step * direction
     return None
@@ -518,7 +518,7 @@ def _hover_candidates(scenario) -> np.ndarray:
     layers = []
     for altitude in sorted({s.min_altitude_m, s.max_altitude_m}):
         points = np.column_stack([grid_x.ravel(), grid_y.ravel(), np.full(grid_x.size, altitude)])
-        gap = distance_to_disk_m(points, s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+        gap = s.eve_disk.distance_m(points)
         # A little more than d_min, so a hover point is never on the bound itself.
         layers.append(points[gap >= s.min_eve_distance_m * (1.0 + 1e-3)])
     return np.vstack(layers)

@@ -125,7 +125,7 @@ from model.computing import (
     offloaded_bits,
     transmit_energy_j,
 )
-from model.geometry import distance_to_disk_m
+from model.cost import delay_price, energy_price
 from model.plan import START_TOLERANCE_M
 from model.propulsion import blade_power_w, induced_power_w, parasite_power_w
 from model.rates import eve_channels, eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sinr
@@ -500,8 +500,8 @@ def lower_bound(
     else:
         serving_max = math.inf
     # Units of K U_c: alpha per user-slot of delay, beta per joule (eq. (25) (AverCost)).
-    alpha = s.delay_weight * s.delay_unit_cost * s.slot_s
-    beta = s.energy_weight * s.energy_unit_cost
+    alpha = delay_price(s) * s.slot_s
+    beta = energy_price(s)
     insecure = _eve(s, scheme).insecure
     if not exact:
         relaxed = relaxed_chain_slots(s, scheme, cell_m, layer_m, serving_max, need_bits)
@@ -804,9 +804,7 @@ def _grid(s, cell_m, layer_m, serving_max, entries_per_cell, max_entries) -> _Gr
     corner_points = np.stack(
         [np.where([(c >> b) & 1 for b in range(3)], high, low) for c in range(8)], axis=1
     )
-    widest = distance_to_disk_m(corner_points, s.eve_centre, s.eve_radius_m, s.eve_altitude_m).max(
-        axis=1
-    )
+    widest = s.eve_disk.distance_m(corner_points).max(axis=1)
     colliding = ~rim & (reach > 0) & (widest < s.min_eve_distance_m * (1.0 - RELAXED_RTOL))
     keep = ~colliding & (reach < serving_max)
     return _Grid(low[keep], high[keep], rim[keep], reach[keep].astype(np.int64), float(cell_m))

@@ -61,7 +61,7 @@ from model.computing import (
     uav_cpu_hz,
 )
 from model.cost import average_cost
-from model.geometry import segment_distance_to_disk_m, speed_mps
+from model.geometry import speed_mps
 from model.rates import EveChannels, least_secure_power_w, sic_decoded_after
 from model.transition import (
     Layout,
@@ -115,10 +115,9 @@ def _clears(scenario, position_m, next_position_m) -> np.ndarray:
     """Whether each flight from `position_m` to `next_position_m` keeps d_min from the
     eavesdropper's disk along its whole length, by the model's own check (with its tolerance)."""
     s = scenario
-    gap = segment_distance_to_disk_m(
-        position_m, next_position_m, s.eve_centre, s.eve_radius_m, s.eve_altitude_m,
-        exact_below_m=s.min_eve_distance_m,
-    )  # fmt: skip
+    gap = s.eve_disk.segment_distance_m(
+        position_m, next_position_m, exact_below_m=s.min_eve_distance_m
+    )
     return excess_over(-gap, -s.min_eve_distance_m) == 0.0
 
 
@@ -232,15 +231,15 @@ def _end_clear_of_disk(scenario, here, end) -> np.ndarray:
 def _nearest_and_normal(scenario, point_m) -> tuple[np.ndarray, np.ndarray]:
     """The disk's point nearest `point_m` (3,) and the unit normal from it to the point (up
     where the point is on the disk). [m, 1]"""
-    s = scenario
-    centre = s.eve_centre
+    disk = scenario.eve_disk
+    centre = disk.centre_xy_m
     offset = point_m[:2] - centre
     radial = float(np.sqrt(offset @ offset))
     nearest = np.empty(3)
     nearest[:2] = (
-        centre + offset * (s.eve_radius_m / radial) if radial > s.eve_radius_m else point_m[:2]
+        centre + offset * (disk.radius_m / radial) if radial > disk.radius_m else point_m[:2]
     )
-    nearest[2] = s.eve_altitude_m
+    nearest[2] = disk.altitude_m
     normal = point_m - nearest
     norm = float(np.sqrt(normal @ normal))
     return nearest, (normal / norm if norm > 0.0 else np.array([0.0, 0.0, 1.0]))

@@ -17,7 +17,7 @@ import pandas as pd
 
 from model.scenario import Scenario
 from studies.bounds import with_lower_bounds
-from studies.grid import Cell, run_study
+from studies.grid import DEFAULT_EXECUTION, Cell, Execution, run_study
 from studies.methods import (
     METHODS,
     method_spec,
@@ -101,10 +101,7 @@ def run_compare(
     *,
     methods=None,
     group: str = "main",
-    workers: int = 1,
-    backend: str = "local",
-    address: str | None = None,
-    progress: bool = True,
+    execution: Execution = DEFAULT_EXECUTION,
     echo=print,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run (or resume) a comparison and write runs.csv, summary.csv, normalised.csv and
@@ -152,10 +149,7 @@ def run_compare(
         config,
         cells,
         run_cell,
-        workers=workers,
-        backend=backend,
-        address=address,
-        progress=progress,
+        execution,
         description="compare",
     )
     runs = with_lower_bounds(pd.DataFrame(rows), cells, scenario)

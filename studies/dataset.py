@@ -33,7 +33,15 @@ from model.scenario import Scenario
 from model.scenario_file import load_scenario, scenario_from_mapping
 from model.transition import check_scheme
 from studies.files import json_text, write_together
-from studies.grid import Cell, CellResult, cell_file, read_cells, run_study
+from studies.grid import (
+    DEFAULT_EXECUTION,
+    Cell,
+    CellResult,
+    Execution,
+    cell_file,
+    read_cells,
+    run_study,
+)
 
 __all__ = [
     "DATASET_FILE",
@@ -136,10 +144,7 @@ def build_dataset(
     scenario: Scenario | None = None,
     max_iter: int = 20,
     max_slots: int | None = None,
-    workers: int = 1,
-    backend: str = "local",
-    address: str | None = None,
-    progress: bool = True,
+    execution: Execution = DEFAULT_EXECUTION,
     command: str | None = None,
     echo: Callable[[str], None] = print,
 ) -> Path:
@@ -158,8 +163,8 @@ def build_dataset(
         SCA/BCD's rounds per layout (its default, 20, the paper preset's).
     max_slots : int, optional
         The replay environment's time limit; `drl.env.DEFAULT_MAX_SLOTS` by default.
-    workers, backend, address, progress
-        As for every study (`studies.grid.run_grid`).
+    execution : studies.grid.Execution
+        Workers, backend and progress bar, as for every study.
     command : str, optional
         The command line to record in the manifest.
 
@@ -175,8 +180,8 @@ def build_dataset(
     cells = dataset_cells(layouts, config["scheme"])
     start = time.perf_counter()
     study, rows = run_study(
-        out_dir, scenario, config, cells, expert_cell, workers=workers, backend=backend,
-        address=address, progress=progress, description=f"SCA/BCD {scheme} layouts",
+        out_dir, scenario, config, cells, expert_cell, execution,
+        description=f"SCA/BCD {scheme} layouts",
     )  # fmt: skip
     data = load_dataset(study)
     table = pd.DataFrame(rows)

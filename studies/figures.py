@@ -33,7 +33,7 @@ from model.cost import average_cost
 from model.plan import Plan
 from model.scenario import Scenario
 from studies.files import named_write, write_together
-from studies.grid import Cell, cell_file, run_study
+from studies.grid import DEFAULT_EXECUTION, Cell, Execution, cell_file, run_study
 from studies.methods import method_spec, require_methods, run_cell, schemes_of
 from studies.presets import method_settings
 
@@ -246,14 +246,15 @@ def _draw_trajectory(study, cells, runs, scenario) -> pd.DataFrame:
         axis2.plot(path["x_m"], path["y_m"], label=label)
     users = scenario.users_xy
     angle = np.linspace(0, 2 * np.pi, 100)
-    disk = scenario.eve_centre + scenario.eve_radius_m * np.stack([np.cos(angle), np.sin(angle)], 1)
+    eve = scenario.eve_disk
+    disk = eve.centre_xy_m + eve.radius_m * np.stack([np.cos(angle), np.sin(angle)], 1)
     jammer = scenario.jammer_xy
     axis2.scatter(users[:, 0], users[:, 1], marker="^", color="black", label="users")
     axis2.scatter(*jammer, marker="s", color="tab:green", label="jammer J")
     axis2.plot(disk[:, 0], disk[:, 1], color="tab:red", label="E's disk")
     axis3.scatter(users[:, 0], users[:, 1], 0.0, marker="^", color="black")
     axis3.scatter(*jammer, 0.0, marker="s", color="tab:green")
-    axis3.plot(disk[:, 0], disk[:, 1], scenario.eve_altitude_m, color="tab:red")
+    axis3.plot(disk[:, 0], disk[:, 1], eve.altitude_m, color="tab:red")
     for k, (x, y) in enumerate(users, start=1):
         axis2.annotate(f"U{k}", (x, y), textcoords="offset points", xytext=(4, 4))
     axis3.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="(a) 3-D trajectory")
@@ -326,10 +327,7 @@ def run_figure(
     preset: str = "default",
     *,
     methods=None,
-    workers: int = 1,
-    backend: str = "local",
-    address: str | None = None,
-    progress: bool = True,
+    execution: Execution = DEFAULT_EXECUTION,
     echo=print,
 ) -> pd.DataFrame:
     """Run (or resume) one figure's study; writes ``<name>.csv`` and ``<name>.png``.
@@ -362,10 +360,7 @@ def run_figure(
         config,
         cells,
         run_cell,
-        workers=workers,
-        backend=backend,
-        address=address,
-        progress=progress,
+        execution,
         description=name,
     )
     # The table and the figure are one result: written together, or (an error) neither.

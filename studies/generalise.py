@@ -34,7 +34,7 @@ from model.scenario import Scenario
 from studies.bounds import with_lower_bounds
 from studies.compare import ComparePreset, compare_cells
 from studies.figures import held_figures, save_figure, write_with_figures
-from studies.grid import run_study
+from studies.grid import DEFAULT_EXECUTION, Execution, run_study
 from studies.methods import require_methods, run_cell
 from studies.paired import effective_cost, paired_tables
 from studies.presets import method_settings
@@ -135,10 +135,7 @@ def run_generalise(
     preset: str = "default",
     *,
     methods=GENERALISE_METHODS,
-    workers: int = 1,
-    backend: str = "local",
-    address: str | None = None,
-    progress: bool = True,
+    execution: Execution = DEFAULT_EXECUTION,
     echo=print,
 ) -> pd.DataFrame:
     """Run (or resume) the generalisation study; writes ``runs.csv``, ``normalised.csv``,
@@ -171,10 +168,7 @@ def run_generalise(
         config,
         cells,
         run_cell,
-        workers=workers,
-        backend=backend,
-        address=address,
-        progress=progress,
+        execution,
         description="generalise",
     )
     runs = with_lower_bounds(pd.DataFrame(rows), cells, scenario)

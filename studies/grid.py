@@ -46,9 +46,11 @@ from studies.files import json_text, json_value, named_write, write_json
 
 __all__ = [
     "BACKENDS",
+    "DEFAULT_EXECUTION",
     "Cell",
     "CellFileError",
     "CellResult",
+    "Execution",
     "StudyConfigError",
     "StudyLockedError",
     "finished_cells",
@@ -514,6 +516,32 @@ def _one_thread_environment() -> Iterator[None]:
                 os.environ[name] = value
 
 
+@dataclass(frozen=True)
+class Execution:
+    """How a study runs its cells: the settings every study entry point takes (the CLI builds
+    one from ``--workers``, ``--backend`` and ``--address``), passed on to `run_grid`.
+
+    Attributes
+    ----------
+    workers : int
+        Worker processes (local backend) or concurrent tasks (Ray). 1 runs in this process.
+    backend : {"local", "ray"}
+    address : str, optional
+        Address of a running Ray cluster; by default Ray starts a local one.
+    progress : bool
+        Show a progress bar over the cells.
+    """
+
+    workers: int = 1
+    backend: str = "local"
+    address: str | None = None
+    progress: bool = True
+
+
+# One worker, here, with a progress bar: what a study runs with unless told otherwise.
+DEFAULT_EXECUTION = Execution()
+
+
 def run_grid(
     cells: Iterable[Cell],
     cell_function: CellFunction,
@@ -596,10 +624,11 @@ def run_study(
     config: dict,
     cells: Iterable[Cell],
     cell_function: CellFunction,
-    **execution,
+    execution: Execution = DEFAULT_EXECUTION,
+    description: str = "cells",
 ) -> tuple[Path, list[dict]]:
-    """`prepare_study_dir`, then `run_grid` (``execution``: workers, backend, address, ...),
-    both under the directory's `study_lock`.
+    """`prepare_study_dir`, then `run_grid` with `execution`'s settings, both under the
+    directory's `study_lock`.
 
     Returns
     -------
@@ -608,7 +637,11 @@ def run_study(
     """
     with study_lock(out_dir):
         study = prepare_study_dir(out_dir, scenario, config)
-        return study, run_grid(cells, cell_function, study, config, **execution)
+        return study, run_grid(
+            cells, cell_function, study, config, workers=execution.workers,
+            backend=execution.backend, address=execution.address, progress=execution.progress,
+            description=description,
+        )  # fmt: skip
 
 
 def _execute(todo, cell_function, config, scenario_toml, workers, backend, address):

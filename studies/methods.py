@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from model.evaluate import VIOLATION_KINDS, Evaluation, evaluate
+from model.evaluate import TABLE_COLUMNS, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
 from model.scenario_file import scenario_from_mapping
@@ -65,7 +65,6 @@ __all__ = [
     "PRESET_NAMES",
     "MethodRun",
     "MethodSpec",
-    "evaluation_row",
     "method_names",
     "method_spec",
     "optional_methods_missing",
@@ -781,29 +780,10 @@ class NoPlanError(RuntimeError):
     `NoFeasiblePlanError`."""
 
 
-def evaluation_row(evaluation: Evaluation) -> dict:
-    """The columns every study reports for an evaluated plan."""
-    row = {
-        "cost": evaluation.cost,
-        "energy_J": evaluation.energy_j,
-        "delay_s": evaluation.delay_s,
-        "unfinished_bits": evaluation.unfinished_bits,
-        "uav_energy_J": evaluation.uav_energy_j,
-    }
-    for kind in VIOLATION_KINDS:
-        row[f"violations_{kind}"] = evaluation.violations[kind].slots
-    row["feasible"] = evaluation.feasible
-    row["num_slots"] = evaluation.num_slots
-    return row
-
-
 def _no_plan_row(reason: str, solve_time_s: float) -> dict:
-    """The columns of `evaluation_row` for a method that handed over no plan."""
-    row = {name: math.nan for name in ("cost", "energy_J", "delay_s", "unfinished_bits")}
-    row["uav_energy_J"] = math.nan
-    for kind in VIOLATION_KINDS:
-        row[f"violations_{kind}"] = math.nan
-    row.update(feasible=False, num_slots=math.nan)
+    """The columns of `Evaluation.table_row` for a method that handed over no plan."""
+    row = {name: math.nan for name in TABLE_COLUMNS}
+    row["feasible"] = False
     row.update(solve_time_s=solve_time_s, decision_time_us=math.nan, training_time_s=math.nan,
                no_plan=reason)  # fmt: skip
     return row
@@ -829,7 +809,7 @@ def run_cell(cell: Cell, config: dict, scenario_toml: str) -> CellResult:
         row.update(_no_plan_row(str(error), time.perf_counter() - start))
         return CellResult(row=row, files={})
     evaluation = evaluate(scenario, run.plan, cell.judged_scheme)
-    row.update(evaluation_row(evaluation))
+    row.update(evaluation.table_row())
     row["solve_time_s"] = run.solve_time_s
     row["decision_time_us"] = run.decision_time_us
     row["training_time_s"] = run.training_time_s

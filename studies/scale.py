@@ -18,7 +18,7 @@ import pandas as pd
 from model.scenario import Scenario
 from studies.bounds import with_lower_bounds
 from studies.figures import plot_lines, save_figure
-from studies.grid import Cell, run_study
+from studies.grid import DEFAULT_EXECUTION, Cell, Execution, run_study
 from studies.methods import require_methods, run_cell, schemes_of
 from studies.presets import method_settings
 from studies.tables import write_csv
@@ -83,10 +83,7 @@ def run_scale(
     preset: str = "default",
     *,
     methods=("sca", "ddpg"),
-    workers: int = 1,
-    backend: str = "local",
-    address: str | None = None,
-    progress: bool = True,
+    execution: Execution = DEFAULT_EXECUTION,
     echo=print,
 ) -> pd.DataFrame:
     """Run (or resume) the scale study; writes ``scale.csv`` and ``scale.png``."""
@@ -100,10 +97,7 @@ def run_scale(
         config,
         cells,
         run_cell,
-        workers=workers,
-        backend=backend,
-        address=address,
-        progress=progress,
+        execution,
         description="scale",
     )
     runs = with_lower_bounds(pd.DataFrame(rows), cells, scenario)

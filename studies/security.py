@@ -51,7 +51,7 @@ MAX_SAMPLES = 10_000_000
 
 def _fixed_points(scenario: Scenario) -> np.ndarray:
     """The rim (64 points), the centre, each user's nearest and the jammer's farthest point."""
-    centre, radius = scenario.eve_centre, scenario.eve_radius_m
+    centre, radius = scenario.eve_disk.centre_xy_m, scenario.eve_disk.radius_m
     rim = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
     points = [centre + radius * np.stack([np.cos(rim), np.sin(rim)], axis=-1), centre[None, :]]
     for toward, sign in [(user, 1.0) for user in scenario.users_xy] + [(scenario.jammer_xy, -1)]:
@@ -70,7 +70,7 @@ def position_chunks(scenario: Scenario, rng: np.random.Generator, samples: int, 
     drew them); the angles' stream is the radii's, skipped `samples` draws ahead (one 64-bit
     draw per uniform number). A generator that cannot skip ahead draws the radii in one piece.
     """
-    centre, radius = scenario.eve_centre, scenario.eve_radius_m
+    centre, radius = scenario.eve_disk.centre_xy_m, scenario.eve_disk.radius_m
     angles = copy.deepcopy(rng)
     try:
         angles.bit_generator.advance(samples)

@@ -14,6 +14,7 @@ from model.scenario_file import save_scenario
 from solvers.bound import lower_bound
 from studies.bounds import with_lower_bounds
 from studies.compare import PRESETS, compare_cells, run_compare
+from studies.grid import Execution
 from studies.tables import format_table, summarize_runs
 from uavmec.cli import main
 
@@ -25,7 +26,11 @@ def compared(tmp_path_factory):
     """A quick compare of the heuristics (seconds): runs and summary."""
     out = tmp_path_factory.mktemp("compare")
     runs, summary = run_compare(
-        out, preset="quick", methods=HEURISTICS, progress=False, echo=lambda *_: None
+        out,
+        preset="quick",
+        methods=HEURISTICS,
+        execution=Execution(progress=False),
+        echo=lambda *_: None,
     )
     return out, runs, summary
 

@@ -14,7 +14,6 @@ from model.plan import Plan
 from model.scenario import Scenario
 from solvers.baselines import local_plan
 from solvers.sca.context import worst_violation
-from studies.methods import evaluation_row
 
 NAMES = [c.name for c in CONSTRAINTS]
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,7 +55,7 @@ def test_environment_info_flags_exactly_the_registry_kinds():
 
 
 def test_study_rows_carry_exactly_the_registry_kinds(scenario):
-    row = evaluation_row(evaluate(scenario, local_plan(scenario)))
+    row = evaluate(scenario, local_plan(scenario)).table_row()
     assert [key for key in row if key.startswith("violations_")] == [
         f"violations_{name}" for name in NAMES
     ]

@@ -2,7 +2,7 @@ import dataclasses
 
 from numpy.testing import assert_allclose
 
-from model.cost import average_cost
+from model.cost import average_cost, delay_price, energy_price
 
 
 def test_average_cost_golden(scenario):
@@ -13,3 +13,12 @@ def test_average_cost_golden(scenario):
 def test_weights_and_unit_costs(scenario):
     varied = dataclasses.replace(scenario, energy_weight=0.2, energy_unit_cost=3.0)
     assert_allclose(average_cost(2.0, 100.0, varied), (0.2 * 3.0 * 2.0 + 0.8 * 100.0) / 5)
+
+
+def test_the_prices_are_the_weights_times_the_unit_costs(scenario):
+    varied = dataclasses.replace(scenario, energy_weight=0.2, energy_unit_cost=3.0)
+    assert_allclose([energy_price(varied), delay_price(varied)], [0.2 * 3.0, 0.8 * 1.0])
+    assert (
+        average_cost(2.0, 100.0, varied)
+        == (energy_price(varied) * 2.0 + delay_price(varied) * 100.0) / varied.num_users
+    )

@@ -15,7 +15,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 import model.evaluate
 from model.computing import local_bits
-from model.evaluate import evaluate, rollout
+from model.evaluate import FIGURES, TABLE_COLUMNS, VIOLATION_KINDS, evaluate, rollout
 from model.plan import Plan, PlanError
 
 
@@ -172,6 +172,18 @@ def test_the_report_adds_up_and_carries_the_trace(scenario):
     for name in ("user_energy_j", "user_delay_s", "user_unfinished_bits"):
         assert as_dict[name] == getattr(result, name).tolist(), name
     assert as_dict["feasible"] is False and as_dict["num_slots"] == 3
+    # what a study's runs.csv holds: the same figures under the table's names
+    row = result.table_row()
+    assert tuple(row) == TABLE_COLUMNS == (
+        "cost", "energy_J", "delay_s", "unfinished_bits", "uav_energy_J",
+        *(f"violations_{kind}" for kind in VIOLATION_KINDS), "feasible", "num_slots",
+    )  # fmt: skip
+    for figure in FIGURES:
+        if figure.column is not None:
+            assert row[figure.column] == as_dict[figure.name] == getattr(result, figure.name)
+    for kind in VIOLATION_KINDS:
+        assert row[f"violations_{kind}"] == as_dict["violations"][kind]["slots"]
+    assert row["feasible"] is False and row["num_slots"] == 3
 
 
 def test_constraints_never_broken_report_a_worst_of_zero(scenario):

@@ -13,8 +13,10 @@ from drl.runs import check_policy_fits, greedy_episode, load_agent
 from model.evaluate import evaluate
 from model.scenario import Scenario, with_random_users
 from studies.dataset import build_dataset, load_dataset
+from studies.grid import Execution
 
 S = Scenario()
+QUIET = Execution(progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +25,7 @@ def datasets(tmp_path_factory):
     root = tmp_path_factory.mktemp("datasets")
     return {
         scheme: build_dataset(
-            root / scheme, 3, scheme, max_iter=1, progress=False, echo=lambda _: None
+            root / scheme, 3, scheme, max_iter=1, execution=QUIET, echo=lambda _: None
         )
         for scheme in ("noma", "tdma")
     }
@@ -58,7 +60,7 @@ def test_a_dataset_resumes_and_extends_without_solving_again(datasets, tmp_path)
     copy = tmp_path / "noma"
     shutil.copytree(datasets["noma"], copy)
     before = load_dataset(copy)
-    build_dataset(copy, 4, "noma", max_iter=1, progress=False, echo=lambda _: None)
+    build_dataset(copy, 4, "noma", max_iter=1, execution=QUIET, echo=lambda _: None)
     after = load_dataset(copy)
     assert after.layouts == 4 and after.layout_seeds[:3] == before.layout_seeds
     assert_array_equal(after.actions[after.layout_index < 3], before.actions)

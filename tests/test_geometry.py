@@ -3,7 +3,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from model.geometry import (
+    EveDisk,
     disk_distance_bounds_m,
+    distance_to_disk_gradient,
     distance_to_disk_m,
     horizontal_distance_m,
     segment_closest_point_m,
@@ -174,3 +176,32 @@ def test_a_threshold_keeps_the_distance_exact_below_it_and_a_bound_above():
     for threshold in (5.0, 20.0, 60.0):
         judged = segment_distance_to_disk_m(start, end, *DISK, exact_below_m=threshold)
         assert np.array_equal(judged < threshold, exact < threshold)
+
+
+def test_the_scenarios_disk_passed_whole_is_the_disk_of_its_three_fields():
+    from model.scenario import Scenario
+
+    s = Scenario()
+    disk = s.eve_disk
+    assert isinstance(disk, EveDisk)
+    trio = (s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
+    assert (tuple(disk.centre_xy_m), disk.radius_m, disk.altitude_m) == DISK
+    rng = np.random.default_rng(3)
+    start = rng.uniform([200.0, 100.0, 80.0], [380.0, 200.0, 120.0], (50, 3))
+    end = rng.uniform([200.0, 100.0, 80.0], [380.0, 200.0, 120.0], (50, 3))
+    # bit for bit the functions of the loose fields
+    assert np.array_equal(disk.distance_m(start), distance_to_disk_m(start, *trio))
+    assert np.array_equal(disk.distance_gradient(start), distance_to_disk_gradient(start, *trio))
+    for got, want in zip(
+        disk.horizontal_bounds_m(start[:, :2]),
+        disk_distance_bounds_m(start[:, :2], s.eve_centre, s.eve_radius_m),
+        strict=True,
+    ):
+        assert np.array_equal(got, want)
+    assert np.array_equal(
+        disk.segment_closest_point_m(start, end), segment_closest_point_m(start, end, *trio)
+    )
+    assert np.array_equal(
+        disk.segment_distance_m(start, end, exact_below_m=20.0),
+        segment_distance_to_disk_m(start, end, *trio, exact_below_m=20.0),
+    )

@@ -364,11 +364,13 @@ def test_an_empty_cell_file_is_named_empty(tmp_path, scenario):
 
 def test_run_study_passes_the_config_and_the_execution_settings(tmp_path, scenario):
     cells = [Cell("m", "noma", "paper", 1)]
-    study, rows = grid.run_study(tmp_path / "s", scenario, {"k": 3}, cells, _value, progress=False)
+    quiet = grid.Execution(progress=False)
+    study, rows = grid.run_study(tmp_path / "s", scenario, {"k": 3}, cells, _value, quiet)
     assert rows == [{"value": 2, "threads": os.environ.get("OMP_NUM_THREADS"), "k": 3}]
     assert json.loads((study / "config.json").read_text()) == {"k": 3}
     with pytest.raises(ValueError, match="workers = 0"):
-        grid.run_study(tmp_path / "t", scenario, {}, cells, _value, workers=0, progress=False)
+        grid.run_study(tmp_path / "t", scenario, {}, cells, _value,
+                       grid.Execution(workers=0, progress=False))  # fmt: skip
 
 
 def test_a_lock_holder_is_asked_with_signal_0_only(monkeypatch):

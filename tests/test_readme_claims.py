@@ -1,12 +1,15 @@
 """The documentation's numbers about the deterministic methods, recomputed from the library.
 
 The numbers were the README's; they now live in the documentation pages under docs/ (the README
-links to them), and each test reads the page that states its numbers. Each test reads its
-numbers out of the sentence that states them (`stated`), computes them on the paper's scenario
-(or the seeded layouts the sentence names) and compares them at the precision the page prints
-(`as_printed`): an edit of a page or of the code that makes the two disagree fails here. A
-sentence that is reworded (or moved to another page) fails too, with the sentence it looked for
-and the page, so that the test is updated with it.
+links to them). Where a page's table is generated from a data file (`docs/make_results.py`,
+``docs/data/*.csv``), the test reads the numbers from that file (`recorded`), and
+tests/test_results_pages.py holds the page to the file: rewording the page breaks no test. Where
+a number has no data file (it is stated in a sentence or a typed-in table), the test reads it out
+of the sentence that states it (`stated`). Either way it computes the numbers on the paper's
+scenario (or the seeded layouts named) and compares them at the precision the file or page
+prints (`as_printed`): an edit of a data file, a page or the code that makes the two disagree
+fails here. A sentence that is reworded (or moved to another page) fails too, with the sentence
+it looked for and the page, so that the test is updated with it.
 
 Not recomputed here (they come from learned runs, from studies on disk or from timings, or take
 minutes): the DDPG, TD3, SAC and PPO results, the study tables and figures (except the all-local
@@ -15,6 +18,7 @@ SCA/BCD polishing a given plan (15-25 s each), the bound benchmark's order-follo
 every time and speed-up.
 """
 
+import csv
 import dataclasses
 import math
 import re
@@ -47,6 +51,7 @@ SCA_PAGE = DOCS / "sca.md"  # the SCA/BCD optimiser
 BOUND_PAGE = DOCS / "bound.md"  # the lower bound
 DRL_PAGE = DOCS / "drl.md"  # the DDPG agent, its environment and its measured runs
 RESULTS = DOCS / "results.md"  # the paper's figures
+DATA = DOCS / "data"  # the data files of the pages' generated tables (docs/make_results.py)
 NUMBER = r"(-?\d+(?:\.\d+)?)"
 SCHEMES = ("noma", "tdma")
 RANDOM_LAYOUTS = range(10)  # the pages' "10 seeded random layouts": seeds 0-9
@@ -94,6 +99,13 @@ def stated(page: Path, template: str) -> tuple[str, ...]:
     where = page.relative_to(DOCS.parent)
     assert len(found) == 1, f"{where} says this {len(found)} times, not once: {template!r}"
     return found[0]
+
+
+def recorded(name: str) -> list[dict[str, str]]:
+    """The rows of the data file ``docs/data/NAME.csv`` behind a generated table, each value as
+    written there (its digits are the precision it was recorded at)."""
+    with (DATA / f"{name}.csv").open(newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
 
 
 def as_printed(value: float, printed: str) -> str:
@@ -245,51 +257,44 @@ def test_loitering_against_hovering(scenario):
 
 # --- "The SCA/BCD optimiser" --------------------------------------------------------------------
 def test_sca_on_the_paper_scenario(heuristics, sca):
-    printed = stated(
-        SCA_PAGE,
-        "| cost U_c (start, all-local {}) | {} ({} serial, {}%) | {} ({} shared-hover, {}%) |",
-    )
-    noma, tdma = sca["noma"], sca["tdma"]
-    assert noma.start_method == "serial (1, 3, 2, 5, 4)"
-    assert tdma.start_method == "shared-hover"
-    assert noma.evaluation.feasible and tdma.evaluation.feasible
-    assert_printed(
-        (
-            heuristics["local"].cost,
-            noma.cost,
-            noma.start_cost,
-            percent(noma.cost / noma.start_cost),
-            tdma.cost,
-            tdma.start_cost,
-            percent(tdma.cost / tdma.start_cost),
-        ),
-        printed,
-        (
-            0.0,
-            sca_spread(noma.cost),
-            0.0,
-            100.0 * sca_spread(noma.cost) / noma.start_cost,
-            sca_spread(tdma.cost),
-            0.0,
-            100.0 * sca_spread(tdma.cost) / tdma.start_cost,
-        ),
-    )
-    printed = stated(
-        SCA_PAGE, "| rounds, subproblem solves | {}, {} (converged) | {}, {} (converged) |"
-    )
-    assert tdma.stop_reason.startswith("converged") and noma.stop_reason.startswith("converged")
-    assert_printed(
-        (noma.iterations, noma.timings.solves, tdma.iterations, tdma.timings.solves), printed
-    )
+    """docs/sca.md's table on the paper scenario, from its data file (the times beside it are
+    measurements, not rerun)."""
+    rows = {row["scheme"]: row for row in recorded("sca-paper")}
+    assert sorted(rows) == sorted(SCHEMES)
+    assert sca["noma"].start_method == "serial (1, 3, 2, 5, 4)"
+    assert sca["tdma"].start_method == "shared-hover"
+    for scheme in SCHEMES:
+        row, result = rows[scheme], sca[scheme]
+        assert result.evaluation.feasible
+        assert result.start_method.partition(" (")[0] == row["start"]
+        assert result.stop_reason.startswith(row["stop"]), result.stop_reason
+        assert_printed(
+            (
+                heuristics["local"].cost,
+                result.cost,
+                result.start_cost,
+                percent(result.cost / result.start_cost),
+            ),
+            (row["local_cost"], row["cost"], row["start_cost"], row["change_pct"]),
+            (
+                0.0,
+                sca_spread(result.cost),
+                0.0,
+                100.0 * sca_spread(result.cost) / result.start_cost,
+            ),
+        )
+        assert_printed((result.iterations, result.timings.solves), (row["rounds"], row["solves"]))
 
 
 def test_sca_starts_on_the_random_layouts(scenario):
-    """The table's starts, in brackets: the better feasible heuristic, as the optimiser picks it
-    (`starting_plan`). The costs after optimisation take 8-24 s each and are not rerun."""
+    """The starts of docs/sca.md's table on the random layouts (its data file, column
+    `start_cost`): the better feasible heuristic, as the optimiser picks it (`starting_plan`).
+    The costs after optimisation take 8-24 s each and are not rerun."""
+    rows = recorded("sca-random-layouts")
     for scheme in SCHEMES:
-        cells = stated(SCA_PAGE, f"| {scheme.upper()} | " + " | ".join(["{} ({})"] * 10) + " |")
-        starts = cells[1::2]
-        for seed, printed in zip(RANDOM_LAYOUTS, starts, strict=True):
+        starts = {int(row["seed"]): row["start_cost"] for row in rows if row["scheme"] == scheme}
+        assert sorted(starts) == list(RANDOM_LAYOUTS), scheme
+        for seed, printed in sorted(starts.items()):
             layout = with_random_users(scenario, seed)
             start = starting_plan(Context.build(layout, scheme, SCASettings()))
             assert start.evaluation.feasible
@@ -334,10 +339,20 @@ def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
 
 # --- "The lower bound" --------------------------------------------------------------------------
 def test_the_lower_bound_table(heuristics, sca, bounds):
+    """docs/bound.md's table, from its data file: every cell recomputed."""
+    rows = {row["scheme"]: row for row in recorded("bound-paper")}
+    assert sorted(rows) == sorted(SCHEMES)
+    columns = (
+        "bound",
+        "delay_part",
+        "energy_part",
+        "sca_cost",
+        "sca_gap_pct",
+        "shared_hover_cost",
+        "shared_hover_gap_pct",
+    )
     for scheme in SCHEMES:
-        printed = stated(
-            BOUND_PAGE, f"| {scheme.upper()} | {{}} | {{}} | {{}} | {{}} | {{}}% | {{}} | {{}}% |"
-        )
+        printed = tuple(rows[scheme][column] for column in columns)
         bound, optimised = bounds[scheme], sca[scheme].cost
         hover = heuristics["shared-hover", scheme].cost
         assert bound.value <= optimised and bound.value <= hover
@@ -376,22 +391,30 @@ def test_the_environment_normalisers(scenario):
 
 # --- numbers the pages repeat as references ----------------------------------------------------
 def test_the_references_beside_the_learners(heuristics, sca):
-    """Where docs/drl.md holds the learners against the deterministic methods."""
-    references = stated_all(DRL_PAGE, "| shared-hover {}, SCA/BCD {} |")
-    assert len(references) == 2  # the NOMA and the TDMA row of the shipped runs
-    for scheme, printed in zip(SCHEMES, references, strict=True):
+    """Where docs/drl.md holds the learners against the deterministic methods: its tables'
+    references (their data file, docs/data/references.csv) and two sentences."""
+    references = {(row["method"], row["scheme"]): row for row in recorded("references")}
+    assert len(references) == 7  # all-local, and three methods in both schemes
+    for scheme in SCHEMES:
         cost = sca[scheme].cost
+        printed = (references["shared-hover", scheme]["cost"], references["sca", scheme]["cost"])
         assert_printed(
             (heuristics["shared-hover", scheme].cost, cost), printed, (0, sca_spread(cost))
         )
+        fly = references["fly-and-serve", scheme]
+        made = heuristics["fly-and-serve", scheme]
+        assert made.feasible
+        assert_printed((made.cost, made.num_slots), (fly["cost"], fly["slots"]))
+    local = references["local", "none"]
+    assert heuristics["local"].feasible
+    assert_printed(
+        (heuristics["local"].cost, heuristics["local"].num_slots), (local["cost"], local["slots"])
+    )
     targets = stated(DRL_PAGE, "issue 10 (NOMA mean <= {}, TDMA mean <= {})")
     assert_printed(
         (heuristics["shared-hover", "noma"].cost, heuristics["shared-hover", "tdma"].cost),
         targets,
     )
-    row = stated(DRL_PAGE, "| fly-and-serve, NOMA / TDMA | {} / {} | 0 | | | {} / {} | yes |")
-    noma, tdma = heuristics["fly-and-serve", "noma"], heuristics["fly-and-serve", "tdma"]
-    assert_printed((noma.cost, tdma.cost, noma.num_slots, tdma.num_slots), row)
     (own_start,) = stated(DRL_PAGE, "polished_plan.csv`; SCA/BCD from its heuristic start {})")
     assert_printed((sca["noma"].cost,), (own_start,), (sca_spread(sca["noma"].cost),))
 

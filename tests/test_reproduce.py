@@ -29,6 +29,7 @@ import pandas as pd
 import pytest
 
 from studies.compare import run_compare
+from studies.grid import Execution
 
 BEFORE = Path(__file__).parent / "data" / "quick_compare_5090d05.csv"
 KEYS = ["method", "scheme", "layout", "seed"]
@@ -48,7 +49,13 @@ ITERATED_RTOL = 1e-3
 
 
 def _quick_compare(out, methods) -> pd.DataFrame:
-    run_compare(out, preset="quick", methods=methods, progress=False, echo=lambda *_: None)
+    run_compare(
+        out,
+        preset="quick",
+        methods=methods,
+        execution=Execution(progress=False),
+        echo=lambda *_: None,
+    )
     return pd.read_csv(out / "runs.csv").sort_values(KEYS).reset_index(drop=True)
 
 

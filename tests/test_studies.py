@@ -11,11 +11,12 @@ from model.evaluate import VIOLATION_KINDS, rollout
 from model.plan import Plan
 from model.rates import eve_actual_sinr
 from model.scenario_file import scenario_to_toml
-from studies.grid import Cell, CellResult, StudyConfigError, prepare_study_dir, run_grid
+from studies.grid import Cell, CellResult, Execution, StudyConfigError, prepare_study_dir, run_grid
 from studies.security import eavesdropper_positions, insecure_fraction
 from studies.tables import format_table, summarize_runs
 
 TIMING = ["solve_time_s", "decision_time_us", "training_time_s"]
+QUIET = Execution(progress=False)
 
 
 def test_cell_key_and_scenario(scenario):
@@ -154,10 +155,10 @@ def test_a_method_whose_dependency_is_missing_is_refused_up_front(tmp_path, monk
     reason = "no_such_module_here is not installed (pip install 'uavmec[peers]')"
     message = re.escape(f"method td3 cannot run: {reason}")
     with pytest.raises(ValueError, match=message):
-        run_figure("weights", tmp_path / "w", preset="quick", methods=["td3"], progress=False)
+        run_figure("weights", tmp_path / "w", preset="quick", methods=["td3"], execution=QUIET)
     assert not (tmp_path / "w").exists()
     with pytest.raises(ValueError, match=message):
-        run_compare(tmp_path / "c", preset="quick", methods=["local", "td3"], progress=False)
+        run_compare(tmp_path / "c", preset="quick", methods=["local", "td3"], execution=QUIET)
     assert not (tmp_path / "c").exists()
     # compare's default list skips it with a line saying so (all but local and td3 left out,
     # both in the group of td3)
@@ -166,7 +167,7 @@ def test_a_method_whose_dependency_is_missing_is_refused_up_front(tmp_path, monk
         changed = dataclasses.replace(spec, in_compare=kept, trains_in_cell=True)
         monkeypatch.setitem(methods._REGISTRY, name, changed)
     lines = []
-    runs, _ = run_compare(tmp_path / "c", preset="quick", group="from-scratch", progress=False,
+    runs, _ = run_compare(tmp_path / "c", preset="quick", group="from-scratch", execution=QUIET,
                           echo=lines.append)  # fmt: skip
     assert lines[0] == f"skipping td3: {reason}"
     assert set(runs["method"]) == {"local"}

@@ -152,9 +152,10 @@ def test_a_second_process_on_the_same_study_refuses_naming_the_holder(tmp_path):
         assert isinstance(error.value, StudyLockedError) and str(study) in str(error.value)
         assert calls == []  # nothing computed twice
         with pytest.raises(StudyLockedError):  # run_study takes it before touching the config
-            from studies.grid import run_study
+            from studies.grid import Execution, run_study
 
-            run_study(study, Scenario(), {"another": 1}, CELLS, _counting(calls), progress=False)
+            run_study(study, Scenario(), {"another": 1}, CELLS, _counting(calls),
+                      Execution(progress=False))  # fmt: skip
         assert json.loads((study / "config.json").read_text()) == {}
     finally:
         gate.write_text("")

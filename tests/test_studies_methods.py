@@ -15,7 +15,7 @@ from studies.compare import (
     compare_methods,
     run_compare,
 )
-from studies.grid import Cell
+from studies.grid import Cell, Execution
 from studies.methods import (
     METHODS,
     NO_SCHEME,
@@ -60,7 +60,11 @@ def toy_method():
 def test_a_registered_method_runs_in_a_quick_compare(tmp_path, toy_method):
     out = tmp_path / "compare"
     runs, summary = run_compare(
-        out, preset="quick", methods=["toy", "local"], progress=False, echo=lambda *_: None
+        out,
+        preset="quick",
+        methods=["toy", "local"],
+        execution=Execution(progress=False),
+        echo=lambda *_: None,
     )
     written = pd.read_csv(out / "runs.csv")
     assert len(written) == len(runs) == 6  # the toy: 2 schemes x 2 layouts; local: 2 layouts

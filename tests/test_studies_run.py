@@ -11,12 +11,13 @@ import pytest
 from model.evaluate import VIOLATION_KINDS
 from studies.compare import PRESETS, compare_cells, compare_methods, run_compare
 from studies.figures import FIGURES, run_figure
-from studies.grid import Cell, prepare_study_dir, run_grid
+from studies.grid import Cell, Execution, prepare_study_dir, run_grid
 from studies.methods import run_cell
 from studies.presets import method_settings
 from studies.security import run_security
 
 TIMING = ["solve_time_s", "decision_time_us", "training_time_s"]
+QUIET = Execution(progress=False)
 RUN_COLUMNS = [
     "method",
     "scheme",
@@ -37,9 +38,9 @@ RUN_COLUMNS = [
 def quick_compare(tmp_path_factory):
     """The quick compare of both groups: the main table and the learners from scratch."""
     out = tmp_path_factory.mktemp("compare")
-    main, summary = run_compare(out, preset="quick", progress=False, echo=lambda *_: None)
+    main, summary = run_compare(out, preset="quick", execution=QUIET, echo=lambda *_: None)
     scratch = tmp_path_factory.mktemp("from-scratch")
-    learners, _ = run_compare(scratch, preset="quick", group="from-scratch", progress=False,
+    learners, _ = run_compare(scratch, preset="quick", group="from-scratch", execution=QUIET,
                               echo=lambda *_: None)  # fmt: skip
     return out, main, summary, scratch, learners
 
@@ -98,7 +99,7 @@ def test_security_of_the_quick_compare(quick_compare):
 
 @pytest.mark.parametrize("name", sorted(FIGURES))
 def test_every_figure_writes_csv_and_png(tmp_path, name):
-    table = run_figure(name, tmp_path / name, preset="quick", progress=False, echo=lambda *_: None)
+    table = run_figure(name, tmp_path / name, preset="quick", execution=QUIET, echo=lambda *_: None)
     assert len(table) > 0
     assert (tmp_path / name / f"{name}.csv").stat().st_size > 0
     png = (tmp_path / name / f"{name}.png").read_bytes()
@@ -108,7 +109,7 @@ def test_every_figure_writes_csv_and_png(tmp_path, name):
 def test_scale_quick(tmp_path):
     from studies.scale import run_scale
 
-    runs = run_scale(tmp_path, preset="quick", progress=False, echo=lambda *_: None)
+    runs = run_scale(tmp_path, preset="quick", execution=QUIET, echo=lambda *_: None)
     assert set(runs["num_users"].dropna()) == {2, 4}
     assert (tmp_path / "scale.png").exists() and (tmp_path / "scale.csv").exists()
 

@@ -405,6 +405,14 @@ def _refuse_training_run(option: str, path) -> None:
         )
 
 
+def _execution(workers: int, backend: str, address: str | None):
+    """The `studies.grid.Execution` of the shared options ``--workers``, ``--backend`` and
+    ``--address``: the one place a study command builds it."""
+    from studies.grid import Execution
+
+    return Execution(workers=workers, backend=backend, address=address)
+
+
 def _run_study(function, **kwargs) -> None:
     from studies.grid import StudyConfigError
 
@@ -481,9 +489,7 @@ def study_compare(scenario_file, preset, out_dir, workers, backend, address, met
         preset=preset,
         methods=methods,
         group=group,
-        workers=workers,
-        backend=backend,
-        address=address,
+        execution=_execution(workers, backend, address),
     )
 
 
@@ -501,9 +507,7 @@ def _figure_command(name: str, summary: str):
             scenario=read_scenario(scenario_file),
             preset=preset,
             methods=methods,
-            workers=workers,
-            backend=backend,
-            address=address,
+            execution=_execution(workers, backend, address),
         )
 
     return command
@@ -536,9 +540,7 @@ def _own_methods_study(name: str, module: str, function: str, summary: str):
             out_dir=out_dir,
             scenario=read_scenario(scenario_file),
             preset=preset,
-            workers=workers,
-            backend=backend,
-            address=address,
+            execution=_execution(workers, backend, address),
             **kwargs,
         )
 
@@ -724,9 +726,7 @@ def dataset_build(scenario_file, scheme, layouts, out_dir, max_iter, workers, ba
         scheme=scheme,
         scenario=read_scenario(scenario_file),
         max_iter=max_iter,
-        workers=workers,
-        backend=backend,
-        address=address,
+        execution=_execution(workers, backend, address),
         command=command,
     )
 
@@ -803,6 +803,29 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
     click.echo(f"cloned {data.layouts} layouts ({len(data.actions)} slots) into {out_dir}")
 
 
+TENSORBOARD_OPTION = click.option(
+    "--tensorboard",
+    "tensorboard_dir",
+    type=OutputPath(file_okay=False, path_type=Path),
+    default=None,
+    help="Also write the training curves (the logs' return, cost, energy, delay, violations, "
+    "noise scale, losses, and the greedy plan's at each checkpoint) as TensorBoard scalars "
+    'into this directory; needs the extra: pip install -e ".[tensorboard]".',
+)
+
+
+def _check_tensorboard(tensorboard_dir) -> None:
+    """Refuse --tensorboard without the tensorboard package (exit 1), before any training."""
+    if tensorboard_dir is None:
+        return
+    from drl.tensorboard_log import summary_writer_class
+
+    try:
+        summary_writer_class()
+    except ImportError as error:
+        raise click.ClickException(str(error)) from None
+
+
 @general.command("finetune")
 @click.option(
     "--policy",
@@ -829,8 +852,9 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True,
               help="Torch CPU threads (the log is reproducible per thread count).")  # fmt: skip
+@TENSORBOARD_OPTION
 def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, force, num_envs,
-                     device, threads):  # fmt: skip
+                     device, threads, tensorboard_dir):  # fmt: skip
     """Fine-tune a general policy (or learn one from scratch) by DDPG under the safety layer on
     fresh random layouts, keeping the checkpoint cheapest on the validation layouts."""
     import torch
@@ -841,6 +865,7 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, force
 
     if device == "cuda" and not torch.cuda.is_available():
         raise click.ClickException("--device cuda: no CUDA device is available here")
+    _check_tensorboard(tensorboard_dir)
     torch.set_num_threads(threads)
     check_paths(directories=[("--out", out_dir)])
     check_run_out(out_dir, resume, force)
@@ -855,7 +880,8 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, force
             initial = load_agent(policy_path)
             scenario, scheme = initial.scenario, initial.scheme
         config = fine_tuning_config(policy_path, **changes)
-        run = train(scenario, scheme, config, out_dir, resume=resume, overwrite=force)
+        run = train(scenario, scheme, config, out_dir, resume=resume, overwrite=force,
+                    tensorboard=tensorboard_dir)  # fmt: skip
     except (
         FileExistsError,
         FileNotFoundError,
@@ -948,6 +974,7 @@ def _check_train_options(changes: dict, from_run=None) -> None:
     default=None,
     help="Torch CPU threads (default: torch's; the log is reproducible per thread count).",
 )
+@TENSORBOARD_OPTION
 @click.pass_context
 def train_command(
     context: click.Context,
@@ -963,6 +990,7 @@ def train_command(
     num_envs: int,
     device: str,
     threads: int | None,
+    tensorboard_dir: Path | None,
 ) -> None:
     """Train the DDPG-based TDRA agent (Section III); print its greedy plan's evaluation.
 
@@ -991,6 +1019,7 @@ def train_command(
         raise click.UsageError("--resume needs --out, the run directory to continue")
     if device == "cuda" and not torch.cuda.is_available():
         raise click.ClickException("--device cuda: no CUDA device is available here")
+    _check_tensorboard(tensorboard_dir)
     if threads is not None:
         torch.set_num_threads(threads)
     out = out_dir if out_dir is not None else _new_run_dir(scheme, seed)
@@ -1031,7 +1060,8 @@ def train_command(
             }
             _check_train_options(changes)
             config = DDPGConfig(**changes)
-        run = train(resolved, scheme, config, out, resume=resume, overwrite=force)
+        run = train(resolved, scheme, config, out, resume=resume, overwrite=force,
+                    tensorboard=tensorboard_dir)  # fmt: skip
     except (
         TrainingDivergedError,
         RunInUseError,

@@ -27,6 +27,7 @@ from functools import cached_property
 import numpy as np
 
 from model.constraints import constraint_scales
+from model.cost import delay_price, energy_price
 from model.evaluate import Evaluation, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
@@ -99,16 +100,15 @@ class Context:
         return time_share(self.scheme, self.scenario.num_users)
 
     @property
-    def energy_weight(self) -> float:
-        """w_1 c_E / K: the cost of one joule of the users' energy. [1/J]"""
-        s = self.scenario
-        return s.energy_weight * s.energy_unit_cost / s.num_users
+    def energy_price_per_j(self) -> float:
+        """w_1 c_E / K: the cost U_c of one joule of the users' energy (`model.cost`). [1/J]"""
+        return energy_price(self.scenario) / self.scenario.num_users
 
     @property
-    def slot_delay_weight(self) -> float:
-        """w_2 c_T delta_t / K: the cost of one slot of one user's delay. [1]"""
+    def delay_price_per_slot(self) -> float:
+        """w_2 c_T delta_t / K: the cost U_c of one slot of one user's delay (`model.cost`). [1]"""
         s = self.scenario
-        return s.delay_weight * s.delay_unit_cost * s.slot_s / s.num_users
+        return delay_price(s) * s.slot_s / s.num_users
 
     @property
     def objective_unit(self) -> float:
@@ -117,10 +117,10 @@ class Context:
         One slot of one user's delay, which keeps the objectives' coefficients near 1; where
         delay weighs nothing (w_1 = 1), the energy of one slot at P_max instead.
         """
-        if self.slot_delay_weight > 0.0:
-            return self.slot_delay_weight
+        if self.delay_price_per_slot > 0.0:
+            return self.delay_price_per_slot
         s = self.scenario
-        return self.energy_weight * s.max_tx_power_w * s.slot_s
+        return self.energy_price_per_j * s.max_tx_power_w * s.slot_s
 
     def delay_surrogate(self, remaining_bits) -> np.ndarray:
         """psi(L_k(n)) of the module docstring, elementwise. [1]"""
@@ -136,12 +136,12 @@ class Context:
         eps = self.smoothing_bits
         log_span = math.log1p(self.scenario.task_bits / eps)
         slope = 1.0 / ((eps + np.asarray(remaining_bits)) * log_span)
-        return slope * (self.slot_delay_weight / self.objective_unit)
+        return slope * (self.delay_price_per_slot / self.objective_unit)
 
     @property
     def energy_weight_per_j(self) -> float:
         """One joule of the users' energy, in objective units. [1/J]"""
-        return self.energy_weight / self.objective_unit
+        return self.energy_price_per_j / self.objective_unit
 
 
 def worst_violation(evaluation: Evaluation, scenario) -> tuple[float, str]:
@@ -277,5 +277,5 @@ def _tidied(plan: Plan, active, sending=None) -> Plan:
 def merit_of(context: Context, evaluation: Evaluation) -> float:
     """Phi of the module docstring for an evaluated plan. [1]"""
     remaining = evaluation.trace.remaining_bits[:-1]
-    delay = context.slot_delay_weight * math.fsum(context.delay_surrogate(remaining).ravel())
-    return context.energy_weight * evaluation.energy_j + delay
+    delay = context.delay_price_per_slot * math.fsum(context.delay_surrogate(remaining).ravel())
+    return context.energy_price_per_j * evaluation.energy_j + delay

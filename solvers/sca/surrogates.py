@@ -21,7 +21,6 @@ from typing import NamedTuple
 import cvxpy as cp
 import numpy as np
 
-from model.geometry import distance_to_disk_gradient, distance_to_disk_m
 from model.propulsion import induced_power_w
 from model.rates import sic_decoded_after
 from model.transition import slot_flows
@@ -277,9 +276,8 @@ def collision_linearization(scenario, positions_m):
     (numpy.ndarray, numpy.ndarray)
         (W,) distances [m] and (W, 3) gradients [1].
     """
-    s = scenario
-    args = (s.eve_centre, s.eve_radius_m, s.eve_altitude_m)
-    return distance_to_disk_m(positions_m, *args), distance_to_disk_gradient(positions_m, *args)
+    disk = scenario.eve_disk
+    return disk.distance_m(positions_m), disk.distance_gradient(positions_m)
 
 
 # --- propulsion -------------------------------------------------------------------------------

@@ -44,7 +44,7 @@ from typing import NamedTuple
 import cvxpy as cp
 import numpy as np
 
-from model.geometry import segment_closest_point_m, speed_mps
+from model.geometry import speed_mps
 from solvers.sca.margins import ROOM
 from solvers.sca.power import CUBE_SCALE, WindowRates, secrecy_floor, uav_cpu_cap
 from solvers.sca.surrogates import (
@@ -227,9 +227,7 @@ def flight_halfspaces(scenario, start_m, end_m):
         (J, 3) normals g [1] and (J,) offsets c [m].
     """
     s = scenario
-    nearest_m = segment_closest_point_m(
-        start_m, end_m, s.eve_centre, s.eve_radius_m, s.eve_altitude_m
-    )
+    nearest_m = s.eve_disk.segment_closest_point_m(start_m, end_m)
     distance_m, normal = collision_linearization(s, nearest_m)
     return normal, distance_m - np.einsum("jc,jc->j", normal, nearest_m)
 
