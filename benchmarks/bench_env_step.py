@@ -55,7 +55,7 @@ def flag_us(repeat: int) -> tuple[float, float]:
     state = env._state
     k = env.scenario.num_users
     outcome = slot_transition(
-        env.episode_scenario, env._layout, state, state.position_m, np.full(k, 0.05),
+        env.episode_scenario, env._positions, state, state.position_m, np.full(k, 0.05),
         np.full(k, 1e8),
     )  # fmt: skip
     violations, overrun = outcome.flows.violations, outcome.uav_energy_overrun_j

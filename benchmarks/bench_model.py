@@ -19,7 +19,13 @@ import numpy as np
 from model.evaluate import evaluate
 from model.plan import Plan
 from model.scenario import Scenario, random_users
-from model.transition import SlotState, initial_state, layout, slot_transition, stack_layouts
+from model.transition import (
+    SlotState,
+    initial_state,
+    positions_of,
+    slot_transition,
+    stack_positions,
+)
 
 
 def median_seconds(call, number: int, repeat: int) -> float:
@@ -46,19 +52,21 @@ def main() -> None:
     k = scenario.num_users
 
     # One environment: the call an environment's step makes.
-    lay = layout(scenario)
+    pos = positions_of(scenario)
     state = initial_state(scenario)
     next_position = state.position_m + np.array([6.0, -4.0, 1.0])
     power, cpu = np.full(k, 0.08), np.full(k, 0.9e8)
     single = median_seconds(
-        lambda: slot_transition(scenario, lay, state, next_position, power, cpu),
+        lambda: slot_transition(scenario, pos, state, next_position, power, cpu),
         number=4000,
         repeat=args.repeat,
     )
 
     # A batch of 1024 environments, each with its own random layout.
     batch = 1024
-    layouts = stack_layouts(layout(scenario, random_users(scenario, rng)) for _ in range(batch))
+    batch_positions = stack_positions(
+        positions_of(scenario, random_users(scenario, rng)) for _ in range(batch)
+    )
     base = initial_state(scenario, (batch,))
     batch_state = SlotState(
         base.position_m + rng.uniform(-5, 5, (batch, 3)) * [40, 40, 0],
@@ -69,7 +77,9 @@ def main() -> None:
     batch_power = rng.uniform(0, 0.1, (batch, k))
     batch_cpu = rng.uniform(0, 1e8, (batch, k))
     batched = median_seconds(
-        lambda: slot_transition(scenario, layouts, batch_state, batch_next, batch_power, batch_cpu),
+        lambda: slot_transition(
+            scenario, batch_positions, batch_state, batch_next, batch_power, batch_cpu
+        ),
         number=50,
         repeat=args.repeat,
     )

@@ -14,8 +14,19 @@ them (edit the CSV, not the block)::
 
 `BLOCKS` maps each NAME to the function that makes its text from the data; the pages scanned are
 `PAGES`. A NAME that `BLOCKS` does not know, a marker without its end, and a block of `BLOCKS`
-that no page holds are errors. `tests/test_results_pages.py` runs `--check`, so a page that
-disagrees with its CSV fails the tests.
+that no page holds are errors.
+
+A number inside a sentence is an inline value, one claim of ``docs/data/claims.csv`` (columns
+``claim``, ``value`` as printed, ``unit``, ``made``: ``recomputed`` by
+`tests/test_readme_claims.py` or ``measured``, a record not rerun, and ``page``: the pages that
+show it, space-separated), written between two markers on one line::
+
+    <!-- value: NAME -->14.02<!-- end value -->
+
+The script owns the text between them (the claim's value as written in the CSV). A NAME the CSV
+does not know, a marker without its end on its line, and a claim whose ``page`` is not exactly
+the set of pages that show it are errors. `tests/test_results_pages.py` runs `--check`, so a
+page that disagrees with its CSV fails the tests.
 
 The data, and where each CSV came from:
 
@@ -54,6 +65,13 @@ The data, and where each CSV came from:
   ``docs/data/references.csv``, the deterministic methods the tables cite (all-local,
   fly-and-serve, shared-hover, SCA/BCD on the paper scenario), recomputed by
   `tests/test_readme_claims.py`.
+
+- ``docs/data/claims.csv``: the numbers of the sentences of docs/scenarios.md, baselines.md,
+  sca.md, bound.md, drl.md and results.md that `tests/test_readme_claims.py` checks, extracted
+  from those sentences on 2026-12-22. The ``recomputed`` ones are deterministic (the heuristics,
+  SCA/BCD and the bound on the paper scenario, the propulsion model, the figures' all-local
+  points); the ``measured`` ones are SCA/BCD's polishes of a given start (cost after 20 rounds,
+  its seconds, the tail kept), as the sentence recorded them (not rerun).
 
 The recorded CSVs hold numbers as the page printed them (their digits are the record's
 precision); the blocks print them with the same formats.
@@ -451,21 +469,77 @@ def rewrite(text: str, where: str = "page") -> tuple[str, list[str], list[str]]:
     return "".join(out), found, stale
 
 
+# --- inline values: one number of a sentence, from docs/data/claims.csv -------------------------
+CLAIMS = DATA / "claims.csv"
+CLAIM_KINDS = ("recomputed", "measured")
+VALUE = re.compile(r"<!-- value: (?P<name>[\w-]+) -->(?P<text>[^<\n]*)<!-- end value -->")
+VALUE_BEGIN = "<!-- value: "
+
+
+def claims() -> dict[str, dict[str, str]]:
+    """claim -> its row of docs/data/claims.csv (value as printed, unit, made, pages)."""
+    rows = read_rows(CLAIMS)
+    by_name = {row["claim"]: row for row in rows}
+    if len(by_name) != len(rows):
+        raise BlockError(f"{_relative(CLAIMS)}: a claim is named twice")
+    for row in rows:
+        if row["made"] not in CLAIM_KINDS:
+            raise BlockError(f"{_relative(CLAIMS)}: claim {row['claim']!r}: made {row['made']!r}")
+    return by_name
+
+
+def rewrite_values(
+    text: str, where: str = "page", known: dict[str, dict[str, str]] | None = None
+) -> tuple[str, list[str], list[str]]:
+    """`text` with every inline value made anew from docs/data/claims.csv: (new text, names
+    found, names stale)."""
+    known = claims() if known is None else known
+    found = [match["name"] for match in VALUE.finditer(text)]
+    if text.count(VALUE_BEGIN) != len(found):
+        raise BlockError(f"{where}: an inline value has no '<!-- end value -->' on its line")
+    unknown = sorted(set(found) - set(known))
+    if unknown:
+        raise BlockError(f"{where}: unknown inline value(s) {', '.join(unknown)}")
+    stale = [
+        match["name"]
+        for match in VALUE.finditer(text)
+        if match["text"] != known[match["name"]]["value"]
+    ]
+
+    def made(match: re.Match) -> str:
+        name = match["name"]
+        return f"{VALUE_BEGIN}{name} -->{known[name]['value']}<!-- end value -->"
+
+    return VALUE.sub(made, text), found, stale
+
+
 def run(check: bool) -> list[str]:
     """Rewrite (or with `check` only compare) every page; return ``page: name`` of the stale
-    blocks."""
-    stale_blocks, seen = [], set()
+    blocks and ``page: value NAME`` of the stale inline values."""
+    stale_blocks, seen, known = [], set(), claims()
+    held: dict[str, set[str]] = {name: set() for name in known}
     for page in PAGES:
         text = page.read_text(encoding="utf-8")
         where = _relative(page)
         new, found, stale = rewrite(text, where)
+        new, values, stale_values = rewrite_values(new, where, known)
         seen.update(found)
+        for name in values:
+            held[name].add(where)
         stale_blocks += [f"{where}: {name}" for name in stale]
-        if stale and not check:
+        stale_blocks += [f"{where}: value {name}" for name in dict.fromkeys(stale_values)]
+        if (stale or stale_values) and not check:
             page.write_text(new, encoding="utf-8")
     missing = sorted(set(BLOCKS) - seen)
     if missing:
         raise BlockError(f"no page holds the generated block(s) {', '.join(missing)}")
+    for name, pages in held.items():
+        listed = set(known[name]["page"].split())
+        if pages != listed:
+            raise BlockError(
+                f"{_relative(CLAIMS)}: claim {name!r} is on {sorted(pages) or 'no page'}, "
+                f"its row says {sorted(listed)}"
+            )
     return stale_blocks
 
 

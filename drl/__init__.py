@@ -1,6 +1,6 @@
 """The paper's DDPG-based TDRA agent and its gymnasium environment (Section III).
 
-- `drl.env`: the MDP as a gymnasium environment, and its observation and action layouts;
+- `drl.env`: the MDP as a gymnasium environment, and its observation and action slices;
 - `drl.networks`: the MLP, the actor and the critic, the soft target update;
 - `drl.buffer`: the replay memory;
 - `drl.ddpg`: the configuration (Table IV) and the agent's update (Algorithm 1);
@@ -36,8 +36,8 @@ _EXPORTS = {
         "DEFAULT_MAX_SLOTS",
         "ENV_ID",
         "SILENCE_THRESHOLD",
-        "ActionLayout",
-        "ObservationLayout",
+        "ActionSlices",
+        "ObservationSlices",
         "UavMecEnv",
         "action_size",
         "observation_size",

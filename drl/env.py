@@ -31,7 +31,7 @@ from model.transition import (
     SlotState,
     check_scheme,
     initial_state,
-    layout,
+    positions_of,
     slot_transition,
     time_share,
 )
@@ -44,13 +44,13 @@ __all__ = [
     "POWER_ACTIONS",
     "SHIELDS",
     "SILENCE_THRESHOLD",
-    "ActionLayout",
-    "GeneralObservationLayout",
-    "ObservationLayout",
+    "ActionSlices",
+    "GeneralObservationSlices",
+    "ObservationSlices",
     "UavMecEnv",
     "action_size",
-    "observation_layout",
     "observation_size",
+    "observation_slices",
 ]
 
 ENV_ID = "uavmec/UavMec-v0"
@@ -84,10 +84,10 @@ MOTION_ACTIONS = ("speed", "polar_angle", "azimuth")
 
 
 @dataclass(frozen=True)
-class ObservationLayout:
+class ObservationSlices:
     """Where each part of the observation lies for K users: the table in `UavMecEnv`.
 
-    ``ObservationLayout.of(k)`` gives the slices; `num_users` inverts `size` (a saved actor's
+    ``ObservationSlices.of(k)`` gives the slices; `num_users` inverts `size` (a saved actor's
     input size gives its K).
     """
 
@@ -107,7 +107,7 @@ class ObservationLayout:
     """Entries before the users' (13)."""
 
     @classmethod
-    def of(cls, num_users: int) -> ObservationLayout:
+    def of(cls, num_users: int) -> ObservationSlices:
         position = slice(0, len(POSITION_EXPANSION))
         energy = slice(position.stop, cls.UAV_ENTRIES)
         secrecy = slice(energy.stop, energy.stop + num_users)
@@ -124,7 +124,7 @@ class ObservationLayout:
 
 
 @dataclass(frozen=True)
-class ActionLayout:
+class ActionSlices:
     """Where each decision lies in the action for K users: the table in `UavMecEnv`."""
 
     motion: slice
@@ -137,7 +137,7 @@ class ActionLayout:
     """Entries in all, 3 + 2K."""
 
     @classmethod
-    def of(cls, num_users: int) -> ActionLayout:
+    def of(cls, num_users: int) -> ActionSlices:
         motion = slice(0, len(MOTION_ACTIONS))
         power = slice(motion.stop, motion.stop + num_users)
         cpu = slice(power.stop, power.stop + num_users)
@@ -145,7 +145,7 @@ class ActionLayout:
 
 
 @dataclass(frozen=True)
-class GeneralObservationLayout:
+class GeneralObservationSlices:
     """The layout-aware observation ("general") for K users: where each part lies.
 
     Everything a plan depends on that the paper's observation leaves out, relative to the UAV,
@@ -179,7 +179,7 @@ class GeneralObservationLayout:
     and energy."""
 
     @classmethod
-    def of(cls, num_users: int) -> GeneralObservationLayout:
+    def of(cls, num_users: int) -> GeneralObservationSlices:
         users = slice(0, 2 * num_users)
         uav = slice(users.stop, users.stop + 3)
         eavesdropper = slice(uav.stop, uav.stop + 3)
@@ -202,11 +202,11 @@ class GeneralObservationLayout:
 
 # The observations an environment can give, by name: the paper's (the default, which its
 # agent and shipped runs use) and the layout-aware one of the general policy.
-OBSERVATIONS = {"paper": ObservationLayout, "general": GeneralObservationLayout}
+OBSERVATIONS = {"paper": ObservationSlices, "general": GeneralObservationSlices}
 
 
-def observation_layout(num_users: int, observation: str = "paper"):
-    """The layout of the observation named `observation` for K users."""
+def observation_slices(num_users: int, observation: str = "paper"):
+    """The slices of the observation named `observation` for K users."""
     try:
         kind = OBSERVATIONS[observation]
     except KeyError:
@@ -219,12 +219,12 @@ def observation_layout(num_users: int, observation: str = "paper"):
 def observation_size(num_users: int, observation: str = "paper") -> int:
     """Entries of the observation (the actor's input): 2K + 13 for the paper's, 4K + 10 for
     the general one."""
-    return observation_layout(num_users, observation).size
+    return observation_slices(num_users, observation).size
 
 
 def action_size(num_users: int) -> int:
     """Entries of the action, 3 + 2K."""
-    return ActionLayout.of(num_users).size
+    return ActionSlices.of(num_users).size
 
 
 def peak_secrecy_rate_bps(scenario: Scenario, scheme: str) -> float:
@@ -259,7 +259,7 @@ class UavMecEnv(gym.Env):
     The agent is the UAV: each slot it picks its velocity and every user's transmit power and
     CPU frequency (Section III-A). The physics is `model.transition.slot_transition`.
 
-    ## Observation, Box(0, 1, (2K + 13,), float32), sliced by `ObservationLayout`
+    ## Observation, Box(0, 1, (2K + 13,), float32), sliced by `ObservationSlices`
 
     | entries        | value                                   | normalised by        |
     |----------------|-----------------------------------------|----------------------|
@@ -271,7 +271,7 @@ class UavMecEnv(gym.Env):
     R^sec_max is `peak_secrecy_rate_bps`; every entry is clipped to [0, 1] (only the energy can
     leave it, by going negative in the last slot).
 
-    ## Observation "general", Box(-1, 1, (4K + 10,), float32), sliced by `GeneralObservationLayout`
+    ## Observation "general", Box(-1, 1, (4K + 10,), float32), sliced by `GeneralObservationSlices`
 
     | entries        | value                                        | normalised by        |
     |----------------|----------------------------------------------|----------------------|
@@ -288,7 +288,7 @@ class UavMecEnv(gym.Env):
     the disk's centre and the jammer are in the area; a scenario that puts one outside is
     clipped at the area's width from the UAV).
 
-    ## Action, Box(0, 1, (3 + 2K,), float32), sliced by `ActionLayout`
+    ## Action, Box(0, 1, (3 + 2K,), float32), sliced by `ActionSlices`
 
     | entries       | decision                        | scaled to            |
     |---------------|---------------------------------|----------------------|
@@ -427,11 +427,11 @@ class UavMecEnv(gym.Env):
         s = self.scenario
         k = s.num_users
         self.observation = observation
-        self.observation_layout = observation_layout(k, observation)
-        self.action_layout = ActionLayout.of(k)
+        self.observation_slices = observation_slices(k, observation)
+        self.action_slices = ActionSlices.of(k)
         low = -1.0 if observation == "general" else 0.0
-        self.observation_space = spaces.Box(low, 1.0, (self.observation_layout.size,), np.float32)
-        self.action_space = spaces.Box(0.0, 1.0, (self.action_layout.size,), np.float32)
+        self.observation_space = spaces.Box(low, 1.0, (self.observation_slices.size,), np.float32)
+        self.action_space = spaces.Box(0.0, 1.0, (self.action_slices.size,), np.float32)
 
         # Action scaling of Section III-B: multiply by (V_max, pi, 2 pi, P_max, F_max).
         self._power_scale = s.max_tx_power_w
@@ -445,7 +445,7 @@ class UavMecEnv(gym.Env):
         self._secrecy_scale = peak_secrecy_rate_bps(s, self.scheme)
 
         self.episode_scenario = s
-        self._layout = layout(s)
+        self._positions = positions_of(s)
         self._state: SlotState | None = None
         self._slot = 0
         self._episode: _EpisodeRecord | None = None
@@ -476,7 +476,7 @@ class UavMecEnv(gym.Env):
             self.episode_scenario = dataclasses.replace(
                 self.scenario, users_xy_m=np.asarray(users, dtype=float)
             )
-        self._layout = layout(self.episode_scenario)
+        self._positions = positions_of(self.episode_scenario)
         self._state = initial_state(self.episode_scenario)
         self._slot = 0
         self._episode = _EpisodeRecord(self._state)
@@ -503,7 +503,7 @@ class UavMecEnv(gym.Env):
             )
 
         outcome = slot_transition(
-            s, self._layout, state, next_position, tx_power_w, cpu_hz, scheme=self.scheme
+            s, self._positions, state, next_position, tx_power_w, cpu_hz, scheme=self.scheme
         )
         flows, violations = outcome.flows, outcome.flows.violations
         self._state = outcome.state
@@ -548,11 +548,11 @@ class UavMecEnv(gym.Env):
         s = self.episode_scenario
         state = self._state
         decision = shield_decision(
-            s, self._layout, state.position_m, state.remaining_bits, next_position, tx_power_w,
+            s, self._positions, state.position_m, state.remaining_bits, next_position, tx_power_w,
             cpu_hz, scheme=self.scheme,
         )  # fmt: skip
         outcome = slot_transition(
-            s, self._layout, state, decision.next_position_m, decision.tx_power_w,
+            s, self._positions, state, decision.next_position_m, decision.tx_power_w,
             decision.cpu_hz, scheme=self.scheme,
         )  # fmt: skip
         overspends = bool(outcome.uav_energy_overrun_j > 0.0)
@@ -574,7 +574,7 @@ class UavMecEnv(gym.Env):
         )
         tail_cost, tail_slots = 0.0, 0
         if mission_over:
-            tail = local_tail(s, self._layout, self._state, scheme=self.scheme)
+            tail = local_tail(s, self._positions, self._state, scheme=self.scheme)
             self._episode.add_tail(tail)
             tail_cost, tail_slots = math.fsum(tail.flows.cost), tail.num_slots
             self._state = self._state._replace(remaining_bits=tail.remaining_bits[-1])
@@ -643,7 +643,7 @@ class UavMecEnv(gym.Env):
             cpu_hz=np.asarray(cpu_hz, dtype=float),
         )
         return self._action_of(
-            self._state.position_m, decision, np.zeros(self.action_layout.size, np.float32)
+            self._state.position_m, decision, np.zeros(self.action_slices.size, np.float32)
         )
 
     def _proposal(self, action, position_m):
@@ -651,7 +651,7 @@ class UavMecEnv(gym.Env):
         action table's scaling, the step by eq. (27) (x0)-(z0) and the flight box's projection, with
         whether the projection changed the altitude and the area position. Broadcasts over
         leading batch axes (a vectorised environment's slot)."""
-        slices = self.action_layout
+        slices = self.action_slices
         speed, polar, azimuth = np.moveaxis(action[..., slices.motion] * self._motion_scale, -1, 0)
         tx_power_w = self._power_of(action[..., slices.power])
         cpu_hz = action[..., slices.cpu] * self._cpu_scale
@@ -672,7 +672,7 @@ class UavMecEnv(gym.Env):
     def _action_of(self, position_m, decision, proposed) -> np.ndarray:
         """The action in [0, 1] that plays `decision` (the layer's output) from `position_m`:
         the inverse of the action scaling, the proposed angles kept for a step of length 0."""
-        slices = self.action_layout
+        slices = self.action_slices
         executed = np.array(proposed, dtype=np.float32)
         speed, polar, azimuth = spherical_step_inverse(
             position_m, decision.next_position_m, self.episode_scenario.slot_s
@@ -722,7 +722,7 @@ class UavMecEnv(gym.Env):
 
     # --- helpers ------------------------------------------------------------------------------
     def _observation(self, state: SlotState, secrecy_rate_bps) -> np.ndarray:
-        return self.observe(state, secrecy_rate_bps, self._layout.users_xy_m, self._slot)
+        return self.observe(state, secrecy_rate_bps, self._positions.users_xy_m, self._slot)
 
     def observe(self, state: SlotState, secrecy_rate_bps, users_xy_m, slot) -> np.ndarray:
         """The observation of `state` after a slot with these secrecy rates, the users at
@@ -732,7 +732,7 @@ class UavMecEnv(gym.Env):
         s = self.scenario  # an episode's scenario differs from it in the users only
         position = state.position_m
         batch = position.shape[:-1]
-        slices = self.observation_layout
+        slices = self.observation_slices
         observation = np.empty((*batch, slices.size), dtype=np.float32)
         observation[..., slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
         observation[..., slices.remaining] = state.remaining_bits / s.task_bits

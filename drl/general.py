@@ -261,10 +261,10 @@ def user_permutation_indices(num_users: int, permutations: np.ndarray):
     (B, observation size) and (B, action size) gathers: ``obs[b, obs_index[b]]`` is sample b's
     observation with its users in that order, and the same for the actions.
     """
-    from drl.env import ActionLayout, GeneralObservationLayout
+    from drl.env import ActionSlices, GeneralObservationSlices
 
-    o = GeneralObservationLayout.of(num_users)
-    a = ActionLayout.of(num_users)
+    o = GeneralObservationSlices.of(num_users)
+    a = ActionSlices.of(num_users)
     batch = len(permutations)
     obs_index = np.tile(np.arange(o.size), (batch, 1))
     act_index = np.tile(np.arange(a.size), (batch, 1))
@@ -330,10 +330,10 @@ def cloning_loss(predicted, expert, target_step, observations, num_users: int):
     """The cloning loss: squared error of the UAV's step (`step_of_actions`) against
     `target_step`, plus those of the powers and CPU frequencies of the users with data left
     (a user who is done has no decision that matters), each a mean over its entries."""
-    from drl.env import ActionLayout, GeneralObservationLayout
+    from drl.env import ActionSlices, GeneralObservationSlices
 
-    a = ActionLayout.of(num_users)
-    active = (observations[:, GeneralObservationLayout.of(num_users).remaining] > 0).float()
+    a = ActionSlices.of(num_users)
+    active = (observations[:, GeneralObservationSlices.of(num_users).remaining] > 0).float()
     count = active.sum().clamp(min=1.0)
     step = ((step_of_actions(predicted[:, a.motion]) - target_step) ** 2).sum(dim=1).mean()
     power = (((predicted[:, a.power] - expert[:, a.power]) ** 2) * active).sum() / count

@@ -198,16 +198,16 @@ class UserSetActor(nn.Module):
 
     def __init__(self, observation_size: int, action_size: int, hidden_sizes, backward="autograd"):
         super().__init__()
-        from drl.env import ActionLayout, GeneralObservationLayout
+        from drl.env import ActionSlices, GeneralObservationSlices
 
-        k = GeneralObservationLayout.num_users(observation_size)
-        lay, act = GeneralObservationLayout.of(k), ActionLayout.of(k)
+        k = GeneralObservationSlices.num_users(observation_size)
+        obs, act = GeneralObservationSlices.of(k), ActionSlices.of(k)
         if act.size != action_size:
             raise ValueError(f"action_size = {action_size}; K = {k} users need {act.size}")
         width = int(hidden_sizes[0]) if hidden_sizes else 128
         self.num_users = k
         self._sizes = (observation_size, action_size)
-        shared = [lay.uav, lay.eavesdropper, lay.jammer, lay.time_left, lay.energy]
+        shared = [obs.uav, obs.eavesdropper, obs.jammer, obs.time_left, obs.energy]
         self.register_buffer(
             "shared_index", torch.cat([torch.arange(s.start, s.stop) for s in shared])
         )
@@ -215,8 +215,8 @@ class UserSetActor(nn.Module):
         self.register_buffer(
             "user_index",
             torch.stack(
-                [lay.users.start + 2 * users, lay.users.start + 2 * users + 1,
-                 lay.secrecy.start + users, lay.remaining.start + users],
+                [obs.users.start + 2 * users, obs.users.start + 2 * users + 1,
+                 obs.secrecy.start + users, obs.remaining.start + users],
                 dim=1,
             ),
         )  # fmt: skip

@@ -1502,10 +1502,10 @@ def check_policy_fits(agent, scenario: Scenario) -> None:
     """ValueError naming both where `agent` cannot act in `scenario`: another number of users
     than it was trained for, or an actor whose input is not its observation's."""
     observation = agent.config.observation
-    layout_kind = OBSERVATIONS[observation]
+    slices_kind = OBSERVATIONS[observation]
     inputs = agent.actor.input_size
     try:
-        trained_k = layout_kind.num_users(inputs)
+        trained_k = slices_kind.num_users(inputs)
     except ValueError:
         raise ValueError(
             f"the actor takes {inputs} inputs, which no number of users gives for the "

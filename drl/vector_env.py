@@ -4,8 +4,8 @@ model's batched slot.
 `UavMecVectorEnv` is N `drl.env.UavMecEnv`s with ``shield="safe"`` whose slots are played side
 by side: one call of the action scaling, of the safety layer (`solvers.safety.shield_decision`)
 and of the model's transition (`model.transition.slot_transition`) for all N, each with its own
-layout (`model.transition.stack_layouts`). Only what happens once per episode runs environment
-by environment: a reset, the local tail at a mission's end, and the finished episode's
+users' positions (`model.transition.stack_positions`). Only what happens once per episode runs
+environment by environment: a reset, the local tail at a mission's end, and the finished episode's
 `evaluate`. Every environment of the batch gives, step for step, the observation, reward,
 termination and info that a `UavMecEnv` of its own gives with the same seed and actions (a
 test holds them equal).
@@ -38,7 +38,7 @@ from model.constraints import SlotViolations
 from model.evaluate import Rollout, summarize
 from model.plan import Plan
 from model.scenario import Scenario
-from model.transition import SlotFlows, SlotState, layout, slot_transition, stack_layouts
+from model.transition import SlotFlows, SlotState, positions_of, slot_transition, stack_positions
 from solvers.safety import local_tail, local_tail_cost, shield_decision
 
 __all__ = ["UavMecVectorEnv"]
@@ -93,7 +93,7 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(first.action_space, num_envs)
         self._state: SlotState | None = None
         self._slot = np.zeros(num_envs, dtype=np.int64)
-        self._layouts = None
+        self._positions = None
         self._ring = _SlotRing(first.max_slots)
         self._start = np.zeros(num_envs, dtype=np.int64)  # the vector step each episode began
         self._first_state: SlotState | None = None  # every episode's q_S(0), L_k(0), E_S(0)
@@ -118,7 +118,7 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(f"{len(seeds)} seeds for {self.num_envs} environments")
         for env, one in zip(self.envs, seeds, strict=True):
             env.reset(seed=one, options=options)
-        self._layouts = stack_layouts(env._layout for env in self.envs)
+        self._positions = stack_positions(env._positions for env in self.envs)
         self._state = SlotState(
             np.stack([env._state.position_m for env in self.envs]),
             np.stack([env._state.remaining_bits for env in self.envs]),
@@ -145,11 +145,11 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         state = self._state
         proposed, power, cpu, clipped_altitude, clipped_area = first._proposal(a, state.position_m)
         decision = shield_decision(
-            s, self._layouts, state.position_m, state.remaining_bits, proposed, power, cpu,
+            s, self._positions, state.position_m, state.remaining_bits, proposed, power, cpu,
             scheme=self.scheme,
         )  # fmt: skip
         outcome = slot_transition(
-            s, self._layouts, state, decision.next_position_m, decision.tx_power_w,
+            s, self._positions, state, decision.next_position_m, decision.tx_power_w,
             decision.cpu_hz, scheme=self.scheme,
         )  # fmt: skip
         flows = outcome.flows
@@ -175,7 +175,7 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         for i in np.flatnonzero(mission_over):
             env = self.envs[i]
             ended = SlotState(position[i], remaining[i], energy_left[i])
-            tails[i] = local_tail(env.episode_scenario, env._layout, ended, scheme=self.scheme)
+            tails[i] = local_tail(env.episode_scenario, env._positions, ended, scheme=self.scheme)
             tail_cost[i], tail_slots[i] = math.fsum(tails[i].flows.cost), tails[i].num_slots
             remaining[i] = tails[i].remaining_bits[-1]
         terminated = ~data_left | mission_over
@@ -262,8 +262,8 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
             if saved["users_xy_m"] is not None:
                 users = saved["users_xy_m"].numpy().copy()
                 env.episode_scenario = dataclasses.replace(env.scenario, users_xy_m=users)
-            env._layout = layout(env.episode_scenario)
-        self._layouts = stack_layouts(env._layout for env in self.envs)
+            env._positions = positions_of(env.episode_scenario)
+        self._positions = stack_positions(env._positions for env in self.envs)
         self._state = SlotState(*(part.numpy().copy() for part in state["state"]))
         self._first_state = SlotState(*(part.numpy().copy() for part in state["first_state"]))
         self._slot = state["slot"].numpy().copy()
@@ -273,7 +273,7 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
     # --- helpers --------------------------------------------------------------------------------
     def _observe(self, secrecy_rate_bps) -> np.ndarray:
         return self.envs[0].observe(
-            self._state, secrecy_rate_bps, self._layouts.users_xy_m, self._slot
+            self._state, secrecy_rate_bps, self._positions.users_xy_m, self._slot
         )
 
     def _autoreset(self, terminated, served, tails, observation, info) -> None:
@@ -286,8 +286,8 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
             trace = self._episode_trace(i, int(self._slot[i]) - (not served[i]), tails.get(i))
             final_evaluation[i] = summarize(env.episode_scenario, trace, self.scheme)
             env.reset()
-            self._layouts.users_xy_m[i] = env._layout.users_xy_m
-            for part, new in zip(self._layouts.eve, env._layout.eve, strict=True):
+            self._positions.users_xy_m[i] = env._positions.users_xy_m
+            for part, new in zip(self._positions.eve, env._positions.eve, strict=True):
                 part[i] = new
             self._state.position_m[i] = env._state.position_m
             self._state.remaining_bits[i] = env._state.remaining_bits

@@ -38,7 +38,7 @@ from model.plan import Plan, PlanError
 from model.transition import (
     SlotFlows,
     check_scheme,
-    layout,
+    positions_of,
     slot_flows,
     uav_energy_overrun_j,
 )
@@ -102,18 +102,18 @@ def rollout(scenario, plan: Plan, scheme: str = "noma") -> Rollout:
             f"evaluate, more than the {MAX_EVALUATION_BYTES / 1e9:.3g} GB allowed "
             "(model.evaluate.MAX_EVALUATION_BYTES); fewer slots or users fit"
         )
-    layout_ = layout(scenario)
+    positions = positions_of(scenario)
     # An overflow shows as a non-finite figure, which `_check_finite` names; no numpy warning.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         flows, remaining, energy_left, passes = _fixed_point(
-            scenario, layout_, plan, scheme, np.ones((n, k), dtype=bool)
+            scenario, positions, plan, scheme, np.ones((n, k), dtype=bool)
         )
     overrun = uav_energy_overrun_j(energy_left[1:])
     _check_finite(plan, flows, remaining, energy_left)
     return Rollout(plan, flows, remaining, energy_left, overrun, passes)
 
 
-def _fixed_point(scenario, layout_, plan: Plan, scheme: str, active):
+def _fixed_point(scenario, positions, plan: Plan, scheme: str, active):
     """The passes of the module docstring, from `active` as the first guess."""
     n = plan.num_slots
     start, end = plan.positions_m[:-1], plan.positions_m[1:]
@@ -122,7 +122,7 @@ def _fixed_point(scenario, layout_, plan: Plan, scheme: str, active):
         passes += 1
         flows = slot_flows(
             scenario,
-            layout_,
+            positions,
             start,
             end,
             plan.tx_power_w,

@@ -77,28 +77,29 @@ def time_share(scheme: str, num_users: int) -> float:
     return 1.0 if scheme == "noma" else 1.0 / num_users
 
 
-class Layout(NamedTuple):
+class Positions(NamedTuple):
     """What follows from where the users are and nothing else: their positions and E's bounds.
 
-    Build it once per layout with `layout`; stack several with `stack_layouts` for a batch.
+    Build it once per layout of users with `positions_of`; stack several with `stack_positions`
+    for a batch.
     """
 
     users_xy_m: np.ndarray  # (..., K, 2) [m]
     eve: EveChannels
 
 
-def layout(scenario, users_xy_m=None) -> Layout:
-    """The layout of a scenario (or of other user positions in the same system)."""
+def positions_of(scenario, users_xy_m=None) -> Positions:
+    """The positions of a scenario's users (or of other user positions in the same system)."""
     users = scenario.users_xy if users_xy_m is None else np.asarray(users_xy_m, dtype=float)
-    return Layout(users, eve_channels(scenario, users))
+    return Positions(users, eve_channels(scenario, users))
 
 
-def stack_layouts(layouts) -> Layout:
-    """A batch of layouts with the same K along a new leading axis."""
-    layouts = list(layouts)
-    eves = [lay.eve for lay in layouts]
-    return Layout(
-        np.stack([lay.users_xy_m for lay in layouts]),
+def stack_positions(many) -> Positions:
+    """A batch of `Positions` with the same K along a new leading axis."""
+    many = list(many)
+    eves = [pos.eve for pos in many]
+    return Positions(
+        np.stack([pos.users_xy_m for pos in many]),
         EveChannels(*(np.stack(parts) for parts in zip(*eves, strict=True))),
     )
 
@@ -160,15 +161,15 @@ class SlotRates(NamedTuple):
     secrecy_bps: np.ndarray  # (..., K) R^sec_k, eq. (12); its floor is eq. (13) (ratesec)
 
 
-def gains_to_uav(scenario, layout_: Layout, position_m):
+def gains_to_uav(scenario, positions: Positions, position_m):
     """h_{k,S} from every user to the UAV at `position_m` (..., 3), eq. (3) (ChannelGain). [1]"""
     position = np.asarray(position_m, dtype=float)
-    horizontal = horizontal_distance_m(layout_.users_xy_m, position[..., None, :])
+    horizontal = horizontal_distance_m(positions.users_xy_m, position[..., None, :])
     return ground_to_air_gain(horizontal, position[..., None, 2], scenario)
 
 
 def slot_rates(
-    scenario, layout_: Layout, gain_to_uav, tx_power_w, *, scheme: str, decoded_after=None
+    scenario, positions: Positions, gain_to_uav, tx_power_w, *, scheme: str, decoded_after=None
 ) -> SlotRates:
     """Every user's rate at the UAV and at the eavesdropper, and its secrecy rate, for the
     powers sent (zero for a silent or idle user) and the gains of `gains_to_uav`
@@ -180,7 +181,7 @@ def slot_rates(
         gain_to_uav, tx_power_w, s.noise_at_uav_w, noma=noma, decoded_after=decoded_after
     )
     sinr_at_eve = eve_worst_case_sinr(
-        layout_.eve, tx_power_w, s.jammer_power_w, s.noise_at_eve_w, noma=noma
+        positions.eve, tx_power_w, s.jammer_power_w, s.noise_at_eve_w, noma=noma
     )
     at_uav = rate_bps(sinr_at_uav, s.bandwidth_hz, share)
     at_eve = rate_bps(sinr_at_eve, s.bandwidth_hz, share)
@@ -212,7 +213,7 @@ def _outside(value, low: float, high: float):
 
 def slot_flows(
     scenario,
-    layout_: Layout,
+    positions: Positions,
     position_m,
     next_position_m,
     tx_power_w,
@@ -228,8 +229,8 @@ def slot_flows(
     ----------
     scenario : Scenario
         The system's parameters.
-    layout_ : Layout
-        User positions and the eavesdropper's bounds (`layout`); batch axes allowed.
+    positions : Positions
+        User positions and the eavesdropper's bounds (`positions_of`); batch axes allowed.
     position_m, next_position_m : array_like
         (..., 3) q_S(n) and q_S(n+1). [m]
     tx_power_w : array_like
@@ -261,8 +262,8 @@ def slot_flows(
     transmitting = power > 0.0
 
     # Rates at q_S(n): the UAV receives only while it serves.
-    gain_to_uav = gains_to_uav(s, layout_, position)
-    rates = slot_rates(s, layout_, gain_to_uav, power, scheme=scheme)
+    gain_to_uav = gains_to_uav(s, positions, position)
+    rates = slot_rates(s, positions, gain_to_uav, power, scheme=scheme)
     at_uav, at_eve = rates.at_uav_bps, rates.at_eve_bps
     secrecy = rates.secrecy_bps
     if serving is not True:
@@ -346,7 +347,7 @@ def uav_energy_overrun_j(energy_left_j):
 
 def slot_transition(
     scenario,
-    layout_: Layout,
+    positions: Positions,
     state: SlotState,
     next_position_m,
     tx_power_w,
@@ -362,7 +363,7 @@ def slot_transition(
     """
     flows = slot_flows(
         scenario,
-        layout_,
+        positions,
         state.position_m,
         next_position_m,
         tx_power_w,

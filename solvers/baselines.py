@@ -35,7 +35,7 @@ from model.transition import (
     check_scheme,
     gains_to_uav,
     initial_state,
-    layout,
+    positions_of,
     slot_flows,
     slot_transition,
     time_share,
@@ -184,7 +184,7 @@ def fly_and_serve_plan(
     """
     check_scheme(scheme)
     s = scenario
-    layout_ = layout(s)
+    positions = positions_of(s)
     hover_power_w = float(propulsion_power_w(0.0, s))
     if max_slots is None:
         max_slots = _slots_of_budget(s, hover_power_w)
@@ -204,7 +204,7 @@ def fly_and_serve_plan(
             )
 
     state = initial_state(s)
-    positions = [state.position_m]
+    path = [state.position_m]
     powers, cpus = [], []
     max_step_m = s.max_speed_mps * s.slot_s
     cpu = np.full(s.num_users, s.max_user_cpu_hz)
@@ -212,14 +212,14 @@ def fly_and_serve_plan(
         loiter_m = loiter_offset_m(s, target) if loiter else None
         while state.remaining_bits[k] > 0.0 and len(powers) < max_slots:
             there = _step_towards(state.position_m, target, max_step_m, loiter_m)
-            power = _secure_transmitters(s, layout_, state, scheme)
-            state = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme).state
-            positions.append(state.position_m)
+            power = _secure_transmitters(s, positions, state, scheme)
+            state = slot_transition(s, positions, state, there, power, cpu, scheme=scheme).state
+            path.append(state.position_m)
             powers.append(power)
             cpus.append(cpu)
         if not (state.remaining_bits > 0.0).any() or len(powers) >= max_slots:
             break
-    plan = Plan(np.array(positions), np.array(powers), np.array(cpus))
+    plan = Plan(np.array(path), np.array(powers), np.array(cpus))
     return _judged(s, plan, scheme, "fly-and-serve" + (", loitering" if loiter else ""))
 
 
@@ -283,7 +283,7 @@ def _visit_order(scenario) -> list[int]:
     return order
 
 
-def _secure_transmitters(scenario, layout_, state, scheme) -> np.ndarray:
+def _secure_transmitters(scenario, positions, state, scheme) -> np.ndarray:
     """Full power for the largest set of users with data found greedily whose transmissions are
     all secure and fit the UAV's CPU: the safety layer's power step
     (`solvers.safety.safe_powers`) from everyone at full power, which drops the user furthest
@@ -294,10 +294,10 @@ def _secure_transmitters(scenario, layout_, state, scheme) -> np.ndarray:
     user whose rate alone exceeds F_S^max / C_S in every slot, and the user is never served.
     """
     s = scenario
-    gain_to_uav = gains_to_uav(s, layout_, state.position_m)
+    gain_to_uav = gains_to_uav(s, positions, state.position_m)
     full = np.minimum(s.max_tx_power_w, _cpu_filling_power_w(s, gain_to_uav, scheme))
     everyone = np.where(state.remaining_bits > 0.0, full, 0.0)
-    return safe_powers(s, layout_, state.position_m, everyone, scheme=scheme)
+    return safe_powers(s, positions, state.position_m, everyone, scheme=scheme)
 
 
 # The share of F_S^max a user alone at `_cpu_filling_power_w` fills: a hair below all of it, so
@@ -364,7 +364,7 @@ def shared_hover_plan(
         If the plan it builds is infeasible; the message names what breaks.
     """
     s = scenario
-    layout_ = layout(s)
+    positions = positions_of(s)
     points = _hover_candidates(s)
     if points.shape[0] == 0:
         raise NoFeasiblePlanError(
@@ -380,13 +380,13 @@ def shared_hover_plan(
                 f"slot of {s.slot_s:g} s at its cheapest speed ({cheapest_w:.6g} W); shorten "
                 "slot_s"
             )
-    bits_alone = _bits_alone_per_slot(s, layout_, points, scheme)
+    bits_alone = _bits_alone_per_slot(s, positions, points, scheme)
     bits_locally = local_bits(s.max_user_cpu_hz, s.slot_s, s.user_cycles_per_bit)
     max_step = s.max_speed_mps * s.slot_s
     cpu = np.full(s.num_users, s.max_user_cpu_hz)
 
     state = initial_state(s)
-    positions, powers, cpus = [state.position_m], [], []
+    path, powers, cpus = [state.position_m], [], []
     target, served = None, None
     while (state.remaining_bits > 0.0).any() and len(powers) < max_slots:
         holding = state.remaining_bits > 0.0
@@ -399,12 +399,12 @@ def shared_hover_plan(
             target = points[int(np.argmin(fly_slots + finish_slots))]
             loiter_m = loiter_offset_m(s, target) if loiter else None
         there = _step_towards(state.position_m, target, max_step, loiter_m)
-        power = _secure_transmitters(s, layout_, state, scheme)
-        state = slot_transition(s, layout_, state, there, power, cpu, scheme=scheme).state
-        positions.append(state.position_m)
+        power = _secure_transmitters(s, positions, state, scheme)
+        state = slot_transition(s, positions, state, there, power, cpu, scheme=scheme).state
+        path.append(state.position_m)
         powers.append(power)
         cpus.append(cpu)
-    plan = Plan(np.array(positions), np.array(powers), np.array(cpus))
+    plan = Plan(np.array(path), np.array(powers), np.array(cpus))
     return _judged(s, plan, scheme, "shared-hover" + (", loitering" if loiter else ""))
 
 
@@ -473,9 +473,9 @@ def _serial_slots(scenario, users: list[int], scheme: str, lead_slots: int) -> P
     """The slots of `serial_plan` for one lead, until every task is done or the budget's
     slots at the cheapest speed are flown."""
     s = scenario
-    layout_ = layout(s)
+    positions = positions_of(s)
     state = initial_state(s)
-    positions, powers, cpus = [state.position_m], [], []
+    path, powers, cpus = [state.position_m], [], []
     step_m = s.max_speed_mps * s.slot_s
     last_bits = np.zeros(s.num_users)
     cpu = np.full(s.num_users, s.max_user_cpu_hz)
@@ -494,19 +494,19 @@ def _serial_slots(scenario, users: list[int], scheme: str, lead_slots: int) -> P
             power = np.zeros(s.num_users)
             power[served] = s.max_tx_power_w
         decision = shield_decision(
-            s, layout_, state.position_m, state.remaining_bits, there, power, cpu, scheme=scheme
+            s, positions, state.position_m, state.remaining_bits, there, power, cpu, scheme=scheme
         )
         outcome = slot_transition(
-            s, layout_, state, decision.next_position_m, decision.tx_power_w, decision.cpu_hz,
+            s, positions, state, decision.next_position_m, decision.tx_power_w, decision.cpu_hz,
             scheme=scheme,
         )  # fmt: skip
         sent = outcome.flows.offloaded_bits
         last_bits = np.where(sent > 0.0, sent, last_bits)
         state = outcome.state
-        positions.append(state.position_m)
+        path.append(state.position_m)
         powers.append(decision.tx_power_w)
         cpus.append(decision.cpu_hz)
-    return Plan(np.array(positions), np.array(powers), np.array(cpus))
+    return Plan(np.array(path), np.array(powers), np.array(cpus))
 
 
 def _hover_candidates(scenario) -> np.ndarray:
@@ -524,18 +524,18 @@ def _hover_candidates(scenario) -> np.ndarray:
     return np.vstack(layers)
 
 
-def _bits_alone_per_slot(scenario, layout_, points, scheme) -> np.ndarray:
+def _bits_alone_per_slot(scenario, positions, points, scheme) -> np.ndarray:
     """(M, K) bits each user offloads in a slot at each point alone at P_max (0 if insecure),
     at most what the UAV computes in a slot (`_secure_transmitters` keeps a user within it)."""
     s = scenario
     k, m = s.num_users, points.shape[0]
-    positions = np.repeat(points[:, None, :], k, axis=1)  # (M, K, 3): one slot per user alone
+    alone_at = np.repeat(points[:, None, :], k, axis=1)  # (M, K, 3): one slot per user alone
     alone = np.broadcast_to(np.eye(k) * s.max_tx_power_w, (m, k, k))
     flows = slot_flows(
         s,
-        layout_,
         positions,
-        positions,
+        alone_at,
+        alone_at,
         alone,
         np.zeros((m, k, k)),
         True,

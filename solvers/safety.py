@@ -64,7 +64,7 @@ from model.cost import average_cost
 from model.geometry import speed_mps
 from model.rates import EveChannels, least_secure_power_w, sic_decoded_after
 from model.transition import (
-    Layout,
+    Positions,
     SlotFlows,
     SlotRates,
     SlotState,
@@ -286,24 +286,24 @@ def _farther_out(scenario, here, nearest, normal, out_m: float):
     return farther[allowed[0]] if allowed.size else None
 
 
-def _as_rows(layout_: Layout, batch: int) -> Layout:
-    """A batch of layouts for `batch` rows: a stacked one as it is (B rows, or one that numpy
-    broadcasts), one layout as a batch of one that every row shares."""
-    if layout_.users_xy_m.ndim == 3:
-        if layout_.users_xy_m.shape[0] not in (1, batch):
+def _as_rows(positions: Positions, batch: int) -> Positions:
+    """`Positions` for `batch` rows: stacked ones as they are (B rows, or one that numpy
+    broadcasts), unstacked ones as a batch of one that every row shares."""
+    if positions.users_xy_m.ndim == 3:
+        if positions.users_xy_m.shape[0] not in (1, batch):
             raise ValueError(
-                f"a batch of {layout_.users_xy_m.shape[0]} layouts for {batch} decisions; "
-                "allowed: one layout, or one per decision"
+                f"a batch of {positions.users_xy_m.shape[0]} user positions for {batch} decisions; "
+                "allowed: one, or one per decision"
             )
-        return layout_
-    return Layout(
-        layout_.users_xy_m[None],
-        EveChannels(*(np.asarray(part)[None] for part in layout_.eve)),
+        return positions
+    return Positions(
+        positions.users_xy_m[None],
+        EveChannels(*(np.asarray(part)[None] for part in positions.eve)),
     )
 
 
 def secure_powers(
-    scenario, layout_: Layout, gain_to_uav, tx_power_w, *, scheme: str
+    scenario, positions: Positions, gain_to_uav, tx_power_w, *, scheme: str
 ) -> tuple[np.ndarray, SlotRates]:
     """Powers with every transmission secure (step 3 of the module docstring), and their rates.
 
@@ -316,9 +316,9 @@ def secure_powers(
 
     Parameters
     ----------
-    layout_ : Layout
-        The users' positions and E's bounds: one layout, or (B rows) one per decision
-        (`model.transition.stack_layouts`).
+    positions : Positions
+        The users' positions and E's bounds: one `Positions`, or (B rows) one per decision
+        (`model.transition.stack_positions`).
     gain_to_uav : numpy.ndarray
         (K,) or (B, K) h_{k,S} at q_S(n) (`model.transition.gains_to_uav`).
     tx_power_w : numpy.ndarray
@@ -330,14 +330,14 @@ def secure_powers(
     single = power.ndim == 1
     power = power.reshape(-1, s.num_users)
     gain = np.asarray(gain_to_uav, dtype=float).reshape(power.shape)
-    layouts = _as_rows(layout_, power.shape[0])
+    rows = _as_rows(positions, power.shape[0])
     # [b, l, k]: k is decoded after l at S, so k's power interferes with l's signal.
     interferes = sic_decoded_after(gain) if scheme == "noma" else None
     # Users E can sit on first (module docstring): silencings, within the pass bound.
-    power[np.isposinf(layouts.eve.user_gain_ub) & (power != 0.0)] = 0.0
+    power[np.isposinf(rows.eve.user_gain_ub) & (power != 0.0)] = 0.0
     each = np.arange(power.shape[0])
     for _ in range(max_secrecy_passes(s.num_users)):
-        rates = slot_rates(s, layouts, gain, power, scheme=scheme, decoded_after=interferes)
+        rates = slot_rates(s, rows, gain, power, scheme=scheme, decoded_after=interferes)
         sending = power > 0.0
         shortfall = secrecy_shortfall_bps(rates.secrecy_bps, s) * sending
         going = shortfall.any(axis=-1)
@@ -362,34 +362,34 @@ def secure_powers(
         if checked.any():
             trial = power.copy()
             trial[each, user] = np.where(checked, least, now)
-            trial_rates = slot_rates(
-                s, layouts, gain, trial, scheme=scheme, decoded_after=interferes
-            )
+            trial_rates = slot_rates(s, rows, gain, trial, scheme=scheme, decoded_after=interferes)
             kept_secure = secrecy_shortfall_bps(trial_rates.secrecy_bps, s) == 0.0
             raised &= ~checked | (kept_secure | ~exposed).all(axis=-1)
         power[each, user] = np.where(going, np.where(raised, least, 0.0), now)
     raise AssertionError("secure_powers: no fixed point within the proven number of passes")
 
 
-def safe_powers(scenario, layout_: Layout, position_m, tx_power_w, *, scheme: str) -> np.ndarray:
+def safe_powers(
+    scenario, positions: Positions, position_m, tx_power_w, *, scheme: str
+) -> np.ndarray:
     """Powers with every transmission secure and the UAV's CPU within F_S^max (steps 3 and 4
     of the module docstring), the UAV at `position_m` (3,) [m]. [W]
 
     `tx_power_w` (K,) must lie in [0, P_max] and be zero for idle users: heuristics pass P_max
     for every user with data and get the transmitters they can keep. Batched: `position_m`
-    (B, 3), `tx_power_w` (B, K) and one layout or B (as `secure_powers`), each row exactly as a
+    (B, 3), `tx_power_w` (B, K) and one `Positions` or B (as `secure_powers`), each row exactly as a
     call of its own.
     """
     s = scenario
     power = np.array(tx_power_w, dtype=float)
     single = power.ndim == 1
     power = power.reshape(-1, s.num_users)
-    layouts = _as_rows(layout_, power.shape[0])
-    gain_to_uav = gains_to_uav(s, layouts, np.asarray(position_m, dtype=float).reshape(-1, 3))
+    rows = _as_rows(positions, power.shape[0])
+    gain_to_uav = gains_to_uav(s, rows, np.asarray(position_m, dtype=float).reshape(-1, 3))
     each = np.arange(power.shape[0])
     for _ in range(s.num_users + 1):
         # A row within F_S^max is at a fixed point of step 3: a further call leaves it.
-        power, rates = secure_powers(s, layouts, gain_to_uav, power, scheme=scheme)
+        power, rates = secure_powers(s, rows, gain_to_uav, power, scheme=scheme)
         credited_bits = offloaded_bits(rates.secrecy_bps * (power > 0.0), s.slot_s)
         server_cpu = uav_cpu_hz(credited_bits, s.slot_s, s.uav_cycles_per_bit)
         over = excess_over(np.add.reduce(server_cpu, axis=-1), s.max_uav_cpu_hz) > 0.0
@@ -403,7 +403,7 @@ def safe_powers(scenario, layout_: Layout, position_m, tx_power_w, *, scheme: st
 
 def shield_decision(
     scenario,
-    layout_: Layout,
+    positions: Positions,
     position_m,
     remaining_bits,
     next_position_m,
@@ -418,9 +418,9 @@ def shield_decision(
     Parameters
     ----------
     scenario : Scenario
-    layout_ : Layout
-        The users' positions and the eavesdropper's bounds (`model.transition.layout`); for a
-        batch, one shared layout or one per row (`model.transition.stack_layouts`).
+    positions : Positions
+        The users' positions and the eavesdropper's bounds (`model.transition.positions_of`);
+        for a batch, one shared `Positions` or one per row (`model.transition.stack_positions`).
     position_m : array_like
         (3,) or (B, 3) q_S(n), allowed itself. [m]
     remaining_bits : array_like
@@ -443,7 +443,7 @@ def shield_decision(
     position = np.asarray(position_m, dtype=float)
     next_position, moved = safe_next_position(s, position, next_position_m)
 
-    power = safe_powers(s, layout_, position, proposed_power, scheme=scheme)
+    power = safe_powers(s, positions, position, proposed_power, scheme=scheme)
     sent = proposed_power > 0.0
     return ShieldedDecision(
         next_position_m=next_position,
@@ -471,7 +471,7 @@ class LocalTail(NamedTuple):
         return self.tx_power_w.shape[0]
 
 
-def local_tail(scenario, layout_: Layout, state: SlotState, *, scheme: str) -> LocalTail:
+def local_tail(scenario, positions: Positions, state: SlotState, *, scheme: str) -> LocalTail:
     """The slots after the UAV's mission ends at `state`: every user with data computes locally
     at F_max until its task is done (docs/model.md rule 9). No slots if no data is left.
 
@@ -491,13 +491,13 @@ def local_tail(scenario, layout_: Layout, state: SlotState, *, scheme: str) -> L
     carried = np.array(remaining)  # (M + 1, K)
     active = carried[:-1] > 0.0
     m = active.shape[0]
-    positions = np.broadcast_to(state.position_m, (m, 3)).copy()
+    hover = np.broadcast_to(state.position_m, (m, 3)).copy()
     silent = np.zeros(active.shape)
     cpu = np.where(active, s.max_user_cpu_hz, 0.0)
-    flows = slot_flows(s, layout_, positions, positions, silent, cpu, False, active, scheme=scheme)
+    flows = slot_flows(s, positions, hover, hover, silent, cpu, False, active, scheme=scheme)
     energy_left = np.full(m, state.uav_energy_left_j)
     return LocalTail(
-        next_position_m=positions,
+        next_position_m=hover,
         tx_power_w=silent,
         cpu_hz=cpu,
         flows=flows,

@@ -597,7 +597,9 @@ def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) 
     """A stable-baselines3 algorithm trained on uavmec's environment for ``timesteps`` steps.
 
     `arguments` gives the algorithm's keyword arguments from DDPG's configuration; the settings
-    are ``timesteps``, optionally ``max_slots`` (the environment's time limit) and any name of
+    are ``timesteps``, optionally ``max_slots`` (the environment's time limit),
+    ``tensorboard_log`` (a directory for stable-baselines3's own TensorBoard curves, one
+    ``ALGORITHM_N`` folder per run; needs the ``tensorboard`` extra) and any name of
     `arguments`. The plan is the cheapest feasible one among the policy's deterministic episodes
     every `DDPGConfig.checkpoint_every` training episodes and at the end (DDPG's rule).
     """
@@ -613,10 +615,11 @@ def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) 
         if timesteps is None:
             raise ValueError(f"{algorithm}: the settings need timesteps (environment steps)")
         limit = {"max_slots": settings.pop("max_slots")} if "max_slots" in settings else {}
+        tensorboard_log = settings.pop("tensorboard_log", None)
         chosen = arguments(DDPGConfig())
         unknown = sorted(set(settings) - set(chosen))
         if unknown:
-            allowed = ", ".join(["timesteps", "max_slots", *chosen])
+            allowed = ", ".join(["timesteps", "max_slots", "tensorboard_log", *chosen])
             raise ValueError(
                 f"{algorithm}: unknown setting(s) {', '.join(unknown)}; allowed: {allowed}"
             )
@@ -634,7 +637,13 @@ def _stable_baselines_peer(algorithm: str, arguments: Callable[[object], dict]) 
         cheapest = _cheapest_plan_callback(judge, seed, DDPGConfig().checkpoint_every)
         with _one_torch_thread():
             agent = getattr(stable_baselines3, algorithm)(
-                "MlpPolicy", env, **chosen, seed=seed, device="cpu", verbose=0
+                "MlpPolicy",
+                env,
+                **chosen,
+                seed=seed,
+                device="cpu",
+                verbose=0,
+                tensorboard_log=None if tensorboard_log is None else str(tensorboard_log),
             )
             start = time.perf_counter()
             agent.learn(total_timesteps=timesteps, callback=cheapest)

@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, settings
 
 from model.scenario import Scenario
-from model.transition import layout
+from model.transition import positions_of
 from uavmec.cli import main
 
 # Property tests draw the same cases on every run and every machine ("ci", the default), so a
@@ -41,8 +41,8 @@ def scenario() -> Scenario:
 
 
 @pytest.fixture(scope="session")
-def paper_layout(scenario):
-    return layout(scenario)
+def paper_positions(scenario):
+    return positions_of(scenario)
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from model.evaluate import evaluate
 from model.plan import PlanError
 from model.scenario import Scenario, with_random_users
-from model.transition import gains_to_uav, layout, slot_rates
+from model.transition import gains_to_uav, positions_of, slot_rates
 from model.units import dbm_to_watt
 from solvers.baselines import (
     InfeasiblePlanError,
@@ -57,7 +57,9 @@ def test_a_quiet_channel_still_serves_the_user_whose_rate_overfills_the_uav_cpu(
     above = np.array([*s.users_xy[0], s.max_altitude_m])  # cruise altitude: Z_max at the defaults
     alone = np.zeros(s.num_users)
     alone[0] = s.max_tx_power_w
-    rates = slot_rates(s, layout(s), gains_to_uav(s, layout(s), above), alone, scheme="noma")
+    rates = slot_rates(
+        s, positions_of(s), gains_to_uav(s, positions_of(s), above), alone, scheme="noma"
+    )
     assert rates.secrecy_bps[0] * s.uav_cycles_per_bit > s.max_uav_cpu_hz  # the precondition
     plan = fly_and_serve_plan(s, "noma")
     result = evaluate(s, plan, "noma")

@@ -515,15 +515,15 @@ def test_cell_gain_ceiling_above_the_gain_inside(scenario, rng):
         assert (gain <= ceiling[:, None, :]).all()
 
 
-def test_vertex_sum_ceiling_above_noma_rates(scenario, paper_layout, rng):
+def test_vertex_sum_ceiling_above_noma_rates(scenario, paper_positions, rng):
     """Step A4: at a position, the NOMA secrecy bits of any set of users, for random powers of
     everyone (the model's SIC order), stay below the vertex bound of that set."""
     k = scenario.num_users
     for _ in range(20):
         position = np.array([*rng.uniform(0.0, 500.0, size=2), rng.uniform(100.0, 150.0)])
-        gain = gains_to_uav(scenario, paper_layout, position)
+        gain = gains_to_uav(scenario, paper_positions, position)
         p_max = np.full(k, scenario.max_tx_power_w)
-        eve = slot_rates(scenario, paper_layout, gain, p_max, scheme="noma").at_eve_bps
+        eve = slot_rates(scenario, paper_positions, gain, p_max, scheme="noma").at_eve_bps
         ceiling = vertex_sum_ceiling_bits(
             gain * scenario.max_tx_power_w / scenario.noise_at_uav_w,
             eve,
@@ -532,7 +532,7 @@ def test_vertex_sum_ceiling_above_noma_rates(scenario, paper_layout, rng):
         )
         powers = rng.uniform(0.0, scenario.max_tx_power_w, size=(500, k))
         powers *= rng.random((500, k)) < 0.7
-        secrecy = slot_rates(scenario, paper_layout, gain, powers, scheme="noma").secrecy_bps
+        secrecy = slot_rates(scenario, paper_positions, gain, powers, scheme="noma").secrecy_bps
         bits = secrecy * scenario.slot_s  # (500, K)
         masks = (np.arange(1 << k)[:, None] >> np.arange(k)) & 1
         assert (bits @ masks.T <= ceiling * (1 + 1e-12) + 1e-6).all()

@@ -15,8 +15,8 @@ from drl.env import (
     ENV_ID,
     POSITION_EXPANSION,
     SILENCE_THRESHOLD,
-    ActionLayout,
-    ObservationLayout,
+    ActionSlices,
+    ObservationSlices,
     UavMecEnv,
     action_size,
     observation_size,
@@ -28,7 +28,7 @@ from model.geometry import distance_to_disk_m, spherical_step_m
 
 def action(env, speed=0.5, polar=0.5, azimuth=0.5, power=0.5, cpu=0.5):
     """An action of the environment's size with one value per kind of decision."""
-    slices = env.action_layout
+    slices = env.action_slices
     a = np.empty(slices.size, dtype=np.float32)
     a[slices.motion] = speed, polar, azimuth
     a[slices.power] = power
@@ -82,8 +82,8 @@ def test_sizes_are_the_papers(k):
 
 
 @pytest.mark.parametrize("k", [1, 3, 5])
-def test_layouts_tile_the_observation_and_the_action(k):
-    observation, action_ = ObservationLayout.of(k), ActionLayout.of(k)
+def test_slices_tile_the_observation_and_the_action(k):
+    observation, action_ = ObservationSlices.of(k), ActionSlices.of(k)
     parts = [observation.position, observation.energy, observation.secrecy, observation.remaining]
     assert [len(range(observation.size)[part]) for part in parts] == [
         len(POSITION_EXPANSION),
@@ -93,12 +93,12 @@ def test_layouts_tile_the_observation_and_the_action(k):
     ]
     moves = [action_.motion, action_.power, action_.cpu]
     assert [len(range(action_.size)[part]) for part in moves] == [3, k, k]
-    for layout_, slices in ((observation, parts), (action_, moves)):  # back to back, in order
+    for whole, slices in ((observation, parts), (action_, moves)):  # back to back, in order
         assert [part.start for part in slices[1:]] == [part.stop for part in slices[:-1]]
-        assert slices[0].start == 0 and slices[-1].stop == layout_.size
-    assert ObservationLayout.num_users(observation.size) == k
+        assert slices[0].start == 0 and slices[-1].stop == whole.size
+    assert ObservationSlices.num_users(observation.size) == k
     with pytest.raises(ValueError, match="no number of users"):
-        ObservationLayout.num_users(observation.size + 1)
+        ObservationSlices.num_users(observation.size + 1)
 
 
 def test_spaces_are_float32_unit_boxes(scenario):
@@ -125,7 +125,7 @@ def test_observation_after_a_step(scenario):
     evaluation = env.episode_evaluation()
     flows = evaluation.trace.flows
     left = evaluation.trace.uav_energy_left_j[1] / scenario.uav_energy_budget_j
-    slices = env.observation_layout
+    slices = env.observation_slices
     assert (slices.energy, slices.secrecy, slices.remaining) == (
         slice(8, 13),
         slice(13, 18),

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from drl.env import GeneralObservationLayout, ObservationLayout, UavMecEnv, observation_layout
+from drl.env import GeneralObservationSlices, ObservationSlices, UavMecEnv, observation_slices
 from solvers.safety import ShieldedDecision
 
 
@@ -36,7 +36,7 @@ def test_the_edges_of_the_allowed_settings_are_allowed(scenario):
 
 
 def _action(env, speed=0.5, polar=0.5, azimuth=0.5, power=0.5, cpu=0.5):
-    slices = env.action_layout
+    slices = env.action_slices
     a = np.empty(slices.size, dtype=np.float32)
     a[slices.motion] = speed, polar, azimuth
     a[slices.power] = power
@@ -46,18 +46,18 @@ def _action(env, speed=0.5, polar=0.5, azimuth=0.5, power=0.5, cpu=0.5):
 
 @pytest.mark.parametrize(("size", "users"), [(15, 1), (23, 5), (213, 100)])
 def test_an_observation_size_gives_its_number_of_users(size, users):
-    assert ObservationLayout.num_users(size) == users
+    assert ObservationSlices.num_users(size) == users
 
 
 @pytest.mark.parametrize("size", [13, 11, 14, 24])
 def test_a_size_no_number_of_users_gives_is_refused(size):
     with pytest.raises(ValueError, match=f"no number of users gives an observation of {size} "):
-        ObservationLayout.num_users(size)
+        ObservationSlices.num_users(size)
 
 
 def test_the_uav_entries_come_before_the_users():
-    assert ObservationLayout.UAV_ENTRIES == 13
-    assert ObservationLayout.of(2).secrecy == slice(13, 15)
+    assert ObservationSlices.UAV_ENTRIES == 13
+    assert ObservationSlices.of(2).secrecy == slice(13, 15)
 
 
 def test_a_step_of_length_zero_keeps_the_proposed_angles(scenario):
@@ -75,7 +75,7 @@ def test_the_executed_action_plays_at_least_the_layers_power(scenario):
     env = UavMecEnv(scenario, "tdma")
     env.reset(seed=0)
     info = env.step(_action(env, speed=0.0, power=1.0, cpu=1.0))[4]
-    executed = info["executed_action"][env.action_layout.power].astype(float)
+    executed = info["executed_action"][env.action_slices.power].astype(float)
     played = env.export_plan().tx_power_w[0]
     assert (executed * scenario.max_tx_power_w >= played).all()
     assert np.allclose(executed * scenario.max_tx_power_w, played, rtol=1e-6)
@@ -109,7 +109,7 @@ def _refused(error, message):
 
 def test_refusals_name_the_setting_and_what_is_allowed(scenario):
     with _refused(ValueError, "observation = 'layout'; allowed: paper, general"):
-        observation_layout(5, "layout")
+        observation_slices(5, "layout")
     with _refused(ValueError, "power_action = 'linear'; allowed: paper, shifted"):
         UavMecEnv(scenario, power_action="linear")
     with _refused(ValueError, "shaping_discount: the shaping's potential needs shield='safe'"):
@@ -131,7 +131,7 @@ def test_refusals_name_the_setting_and_what_is_allowed(scenario):
 
 
 def test_the_default_observation_is_the_papers(scenario):
-    assert observation_layout(3) == ObservationLayout.of(3)
+    assert observation_slices(3) == ObservationSlices.of(3)
     # Until the first reset the episode is played on the scenario itself.
     env = UavMecEnv(scenario)
     assert env.episode_scenario is scenario
@@ -150,14 +150,14 @@ NARROW = {"area_m": (360.0, 500.0), "uav_start_m": (355.0, 250.0, 125.0)}
 def test_each_axis_is_normalised_by_its_own_extent(scenario):
     narrow = dataclasses.replace(scenario, **NARROW)
     general = UavMecEnv(narrow, observation="general").reset()[0]
-    lay = GeneralObservationLayout.of(5)
+    obs = GeneralObservationSlices.of(5)
     users = np.asarray(narrow.users_xy_m)
-    assert_allclose(general[lay.users][0::2], (users[:, 0] - 355.0) / 360.0, rtol=1e-6)
-    assert_allclose(general[lay.users][1::2], (users[:, 1] - 250.0) / 500.0, rtol=1e-6)
+    assert_allclose(general[obs.users][0::2], (users[:, 0] - 355.0) / 360.0, rtol=1e-6)
+    assert_allclose(general[obs.users][1::2], (users[:, 1] - 250.0) / 500.0, rtol=1e-6)
     # z - Z_min over Z_max - Z_min = 25 / 50; the disk's radius over X_max.
-    assert_allclose(general[lay.uav], [355 / 360, 250 / 500, 0.5], rtol=1e-6)
-    assert_allclose(general[lay.eavesdropper], [-65 / 360, -100 / 500, 25 / 360], rtol=1e-6)
-    assert_allclose(general[lay.jammer], [-55 / 360, 0.0], rtol=1e-6, atol=1e-7)
+    assert_allclose(general[obs.uav], [355 / 360, 250 / 500, 0.5], rtol=1e-6)
+    assert_allclose(general[obs.eavesdropper], [-65 / 360, -100 / 500, 25 / 360], rtol=1e-6)
+    assert_allclose(general[obs.jammer], [-55 / 360, 0.0], rtol=1e-6, atol=1e-7)
     paper = UavMecEnv(narrow).reset()[0]
     assert_allclose(paper[:3], [355 / 360, 250 / 500, 125 / 150], rtol=1e-6)
     # The flight box ends at X_max = 360 m: a 10 m step in +x stops there.
@@ -175,13 +175,13 @@ def test_the_general_observation_shares_the_papers_own_state_entries(scenario):
         env.reset()
         observations.append(env.step(_action(env, speed=0.0, power=1.0, cpu=0.5))[0])
     paper, general = observations
-    lay, general_lay = ObservationLayout.of(5), GeneralObservationLayout.of(5)
-    assert 0.0 < paper[lay.energy][0] < 1.0
-    assert ((paper[lay.secrecy] > 0.0) & (paper[lay.secrecy] < 1.0)).any()
-    assert ((paper[lay.remaining] > 0.0) & (paper[lay.remaining] < 1.0)).all()
-    assert general[general_lay.energy][0] == paper[lay.energy][0]
-    assert_array_equal(general[general_lay.secrecy], paper[lay.secrecy])
-    assert_array_equal(general[general_lay.remaining], paper[lay.remaining])
+    obs, general_obs = ObservationSlices.of(5), GeneralObservationSlices.of(5)
+    assert 0.0 < paper[obs.energy][0] < 1.0
+    assert ((paper[obs.secrecy] > 0.0) & (paper[obs.secrecy] < 1.0)).any()
+    assert ((paper[obs.remaining] > 0.0) & (paper[obs.remaining] < 1.0)).all()
+    assert general[general_obs.energy][0] == paper[obs.energy][0]
+    assert_array_equal(general[general_obs.secrecy], paper[obs.secrecy])
+    assert_array_equal(general[general_obs.remaining], paper[obs.remaining])
 
 
 @pytest.mark.parametrize(
@@ -194,7 +194,7 @@ def test_a_general_entry_outside_minus_one_one_is_clipped(scenario, uav_start_m,
     far = dataclasses.replace(scenario, uav_start_m=uav_start_m, jammer_xy_m=jammer_xy_m)
     env = UavMecEnv(far, observation="general")
     observation = env.reset()[0]
-    assert observation[GeneralObservationLayout.of(5).jammer][0] == clipped
+    assert observation[GeneralObservationSlices.of(5).jammer][0] == clipped
     assert env.observation_space.contains(observation)
 
 
@@ -213,7 +213,7 @@ def test_action_of_gives_exact_actions_where_they_exist(scenario):
     env = UavMecEnv(scenario, shield="none")
     env.reset()
     here = env.uav_position_m
-    assert_array_equal(env.action_of(here, half, silent)[env.action_layout.power], 0.5)
+    assert_array_equal(env.action_of(here, half, silent)[env.action_slices.power], 0.5)
     shifted = UavMecEnv(scenario, shield="none", power_action="shifted")
     shifted.reset()
     action = shifted.action_of(here, silent, silent)
@@ -226,7 +226,7 @@ def test_action_of_clips_a_decision_outside_the_ranges(scenario):
     env = UavMecEnv(scenario, shield="none")
     env.reset()
     big = np.full(5, 3.0)
-    slices = env.action_layout
+    slices = env.action_slices
     action = env.action_of(env.uav_position_m, big * scenario.max_tx_power_w,
                            -big * scenario.max_user_cpu_hz)  # fmt: skip
     assert_array_equal(action[slices.power], 1.0)
@@ -273,7 +273,7 @@ def test_the_local_tail_finishes_every_task_and_its_cost_is_reported(scenario):
         observation, _, terminated, _, info = env.step(_action(env))
         infos.append(info)
     assert terminated and info["tail_slots"] > 2
-    assert_array_equal(observation[ObservationLayout.of(5).remaining], 0.0)
+    assert_array_equal(observation[ObservationSlices.of(5).remaining], 0.0)
     total = math.fsum(i["cost"] for i in infos) + info["tail_cost"]
     assert info["tail_cost"] > 0.0
     assert env.episode_evaluation().cost == pytest.approx(total, rel=1e-9)
@@ -351,7 +351,7 @@ def test_action_of_computes_float32_decisions_in_double_precision(scenario):
             assert_array_equal(single, env.action_of(here, power.astype(float), cpu.astype(float)))
 
 
-def _pass_through(scenario, layout_, position_m, remaining_bits, next_position_m, tx_power_w,
+def _pass_through(scenario, positions, position_m, remaining_bits, next_position_m, tx_power_w,
                   cpu_hz, *, scheme):  # fmt: skip
     """A stand-in safety layer that changes nothing."""
     unchanged = np.zeros(len(tx_power_w), dtype=bool)

@@ -6,7 +6,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from model.evaluate import VIOLATION_KINDS, evaluate
 from model.plan import Plan, PlanError
-from model.transition import initial_state, layout, slot_transition
+from model.transition import initial_state, positions_of, slot_transition
 from solvers.baselines import local_plan
 
 
@@ -78,12 +78,12 @@ def test_evaluate_is_the_sequential_rollout_to_the_bit(scenario, rng, scheme, mi
     # NOMA couples the users through interference, so finishing users change the others' rates;
     # TDMA does not, and its second pass only confirms the first.
     assert trace.passes > 2 if scheme == "noma" else trace.passes == 2
-    lay = layout(small)
+    pos = positions_of(small)
     state = initial_state(small)
     for n in range(plan.num_slots):
         outcome = slot_transition(
             small,
-            lay,
+            pos,
             state,
             plan.positions_m[n + 1],
             plan.tx_power_w[n],

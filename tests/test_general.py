@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from drl.env import GeneralObservationLayout, ObservationLayout, UavMecEnv, observation_size
+from drl.env import GeneralObservationSlices, ObservationSlices, UavMecEnv, observation_size
 from drl.general import (
     HELD_OUT_LAYOUT_SEEDS,
     TRAINING_LAYOUT_SEEDS,
@@ -25,36 +25,36 @@ S = Scenario()
 def test_the_general_observation_places_everything_relative_to_the_uav():
     env = general_environment(S, "noma", max_slots=200)
     observation, _ = env.reset()
-    lay = GeneralObservationLayout.of(5)
+    obs = GeneralObservationSlices.of(5)
     assert observation.shape == (observation_size(5, "general"),) == (30,)
     x, y, _z = S.uav_start_m
     users = np.asarray(S.users_xy_m)
-    assert_allclose(observation[lay.users][0::2], (users[:, 0] - x) / 500.0, rtol=1e-6)
-    assert_allclose(observation[lay.users][1::2], (users[:, 1] - y) / 500.0, rtol=1e-6)
-    assert_allclose(observation[lay.uav], [x / 500.0, y / 500.0, 0.0], atol=1e-7)
+    assert_allclose(observation[obs.users][0::2], (users[:, 0] - x) / 500.0, rtol=1e-6)
+    assert_allclose(observation[obs.users][1::2], (users[:, 1] - y) / 500.0, rtol=1e-6)
+    assert_allclose(observation[obs.uav], [x / 500.0, y / 500.0, 0.0], atol=1e-7)
     eve = [(S.eve_centre_xy_m[0] - x) / 500, (S.eve_centre_xy_m[1] - y) / 500, S.eve_radius_m / 500]
-    assert_allclose(observation[lay.eavesdropper], eve, rtol=1e-6)
-    assert_allclose(observation[lay.jammer], (np.asarray(S.jammer_xy_m) - [x, y]) / 500, rtol=1e-6)
-    assert observation[lay.time_left] == 1.0 and observation[lay.energy] == 1.0
-    assert_array_equal(observation[lay.remaining], 1.0)
-    assert_array_equal(observation[lay.secrecy], 0.0)
+    assert_allclose(observation[obs.eavesdropper], eve, rtol=1e-6)
+    assert_allclose(observation[obs.jammer], (np.asarray(S.jammer_xy_m) - [x, y]) / 500, rtol=1e-6)
+    assert observation[obs.time_left] == 1.0 and observation[obs.energy] == 1.0
+    assert_array_equal(observation[obs.remaining], 1.0)
+    assert_array_equal(observation[obs.secrecy], 0.0)
     # One slot on: a fifth of a 5-slot limit... here 1/200 of the time is gone.
     observation, *_ = env.step(env.action_space.sample() * 0)
-    assert_allclose(observation[lay.time_left], 199 / 200, rtol=1e-6)
+    assert_allclose(observation[obs.time_left], 199 / 200, rtol=1e-6)
     assert env.observation_space.contains(observation)
 
 
 def test_the_slices_of_each_observation_tile_it():
-    for kind in (ObservationLayout, GeneralObservationLayout):
+    for kind in (ObservationSlices, GeneralObservationSlices):
         for k in (1, 2, 5, 9):
-            lay = kind.of(k)
-            covered = np.zeros(lay.size, dtype=int)
-            for value in dataclasses.astuple(lay)[:-1]:
+            obs = kind.of(k)
+            covered = np.zeros(obs.size, dtype=int)
+            for value in dataclasses.astuple(obs)[:-1]:
                 covered[value] += 1
             assert (covered == 1).all(), (kind, k)
-            assert kind.num_users(lay.size) == k
+            assert kind.num_users(obs.size) == k
     with pytest.raises(ValueError, match="general observation of 31 entries"):
-        GeneralObservationLayout.num_users(31)
+        GeneralObservationSlices.num_users(31)
 
 
 def test_the_paper_observation_stays_the_default():

@@ -1,27 +1,26 @@
 """The documentation's numbers about the deterministic methods, recomputed from the library.
 
 The numbers were the README's; they now live in the documentation pages under docs/ (the README
-links to them). Where a page's table is generated from a data file (`docs/make_results.py`,
-``docs/data/*.csv``), the test reads the numbers from that file (`recorded`), and
-tests/test_results_pages.py holds the page to the file: rewording the page breaks no test. Where
-a number has no data file (it is stated in a sentence or a typed-in table), the test reads it out
-of the sentence that states it (`stated`). Either way it computes the numbers on the paper's
-scenario (or the seeded layouts named) and compares them at the precision the file or page
-prints (`as_printed`): an edit of a data file, a page or the code that makes the two disagree
-fails here. A sentence that is reworded (or moved to another page) fails too, with the sentence
-it looked for and the page, so that the test is updated with it.
+links to them), and every one of them that is checked here comes from a committed data file
+(``docs/data/*.csv``): a generated table's from that table's file (`recorded`), a sentence's from
+``docs/data/claims.csv``, one row per number, which the sentence shows through an inline value
+(``<!-- value: NAME -->...<!-- end value -->``, `claimed`). `docs/make_results.py` writes both
+into the pages and tests/test_results_pages.py holds the pages to the files, so rewording a
+sentence breaks no test; no test reads a number out of prose. The tests compute the numbers on
+the paper's scenario (or the seeded layouts named) and compare them at the precision the file
+records (`as_printed`): an edit of a data file or of the code that makes the two disagree fails
+here.
 
 Not recomputed here (they come from learned runs, from studies on disk or from timings, or take
 minutes): the DDPG, TD3, SAC and PPO results, the study tables and figures (except the all-local
 points, which are deterministic and cheap), SCA/BCD on the ten random layouts (8-24 s each),
-SCA/BCD polishing a given plan (15-25 s each), the bound benchmark's order-following plan, and
-every time and speed-up.
+SCA/BCD polishing a given plan (15-25 s each; the ``measured`` rows of docs/data/claims.csv),
+the bound benchmark's order-following plan, and every time and speed-up.
 """
 
 import csv
 import dataclasses
 import math
-import re
 from pathlib import Path
 
 import pytest
@@ -45,14 +44,7 @@ from solvers.sca.context import Context
 from solvers.sca.start import starting_plan
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
-SCENARIOS = DOCS / "scenarios.md"  # "Scenarios": the default scenario is feasible
-BASELINES = DOCS / "baselines.md"  # the heuristics
-SCA_PAGE = DOCS / "sca.md"  # the SCA/BCD optimiser
-BOUND_PAGE = DOCS / "bound.md"  # the lower bound
-DRL_PAGE = DOCS / "drl.md"  # the DDPG agent, its environment and its measured runs
-RESULTS = DOCS / "results.md"  # the paper's figures
-DATA = DOCS / "data"  # the data files of the pages' generated tables (docs/make_results.py)
-NUMBER = r"(-?\d+(?:\.\d+)?)"
+DATA = DOCS / "data"  # the data files of the pages' generated numbers (docs/make_results.py)
 SCHEMES = ("noma", "tdma")
 RANDOM_LAYOUTS = range(10)  # the pages' "10 seeded random layouts": seeds 0-9
 # The pages' numbers were computed on another machine, whose kernels round the last bit
@@ -66,46 +58,21 @@ pytestmark = pytest.mark.reference
 SCA_RTOL = 1e-3
 
 
-# --- reading the pages --------------------------------------------------------------------------
-def _flat(text: str) -> str:
-    """`text` with every run of whitespace (the page's line breaks) one space."""
-    return " ".join(text.split())
-
-
-def stated_all(page: Path, template: str) -> list[tuple[str, ...]]:
-    """Every place the documentation page `page` says `template`, as the numbers it states there.
-
-    Parameters
-    ----------
-    page : Path
-        The page under docs/ that states the numbers.
-    template : str
-        The page's words, each number replaced by ``{}``; line breaks and runs of spaces in
-        the page match a single space here.
-
-    Returns
-    -------
-    list of tuple of str
-        One tuple per occurrence: the numbers as printed, in order.
-    """
-    literal = [re.escape(part) for part in _flat(template).split("{}")]
-    found = re.findall(NUMBER.join(literal), _flat(page.read_text(encoding="utf-8")))
-    return [(match,) if isinstance(match, str) else match for match in found]
-
-
-def stated(page: Path, template: str) -> tuple[str, ...]:
-    """The numbers of `template` (see `stated_all`), which `page` must say exactly once."""
-    found = stated_all(page, template)
-    where = page.relative_to(DOCS.parent)
-    assert len(found) == 1, f"{where} says this {len(found)} times, not once: {template!r}"
-    return found[0]
-
-
+# --- reading the data files ---------------------------------------------------------------------
 def recorded(name: str) -> list[dict[str, str]]:
     """The rows of the data file ``docs/data/NAME.csv`` behind a generated table, each value as
     written there (its digits are the precision it was recorded at)."""
     with (DATA / f"{name}.csv").open(newline="", encoding="utf-8") as handle:
         return list(csv.DictReader(handle))
+
+
+def claimed(*names: str) -> tuple[str, ...]:
+    """The values of the claims `names` of ``docs/data/claims.csv`` (the numbers the pages'
+    sentences show), each as written there; a claim it lacks fails."""
+    values = {row["claim"]: row["value"] for row in recorded("claims")}
+    missing = [name for name in names if name not in values]
+    assert not missing, f"docs/data/claims.csv has no claim {missing}"
+    return tuple(values[name] for name in names)
 
 
 def as_printed(value: float, printed: str) -> str:
@@ -115,7 +82,7 @@ def as_printed(value: float, printed: str) -> str:
 
 
 def assert_printed(values, printed, spreads=None) -> None:
-    """Each value, rounded as the page prints it, is what the page says; a value given a
+    """Each value, rounded as its data file prints it, is what the file says; a value given a
     spread (how far it moves from one machine to another) may be that far beyond the digits."""
     spreads = [0.0] * len(printed) if spreads is None else spreads
 
@@ -125,7 +92,7 @@ def assert_printed(values, printed, spreads=None) -> None:
         return printed if near else as_printed(value, printed)
 
     computed = tuple(shown(*row) for row in zip(values, printed, spreads, strict=True))
-    assert computed == tuple(printed), f"computed {computed}, the page says {tuple(printed)}"
+    assert computed == tuple(printed), f"computed {computed}, the data file says {tuple(printed)}"
 
 
 def percent(ratio: float) -> float:
@@ -163,11 +130,19 @@ def bounds(scenario):
 
 # --- "Scenarios": the default scenario is feasible ----------------------------------------------
 def test_fly_and_serve_and_endurance_on_the_default_scenario(scenario, heuristics):
-    printed = stated(
-        SCENARIOS,
-        "NOMA in {} slots ({} kJ of the {} kJ budget, cost {}) and TDMA in {} slots ({} kJ, "
-        "cost {}), against {} for all-local computing (`tests/test_readme_claims.py`). Flight "
-        "endurance is {} s in hover and {} s at the most economical speed, {} m/s.",
+    """docs/scenarios.md: fly-and-serve's missions, all-local's cost and the endurance."""
+    printed = claimed(
+        "fly-and-serve-noma-slots",
+        "fly-and-serve-noma-energy",
+        "uav-energy-budget",
+        "fly-and-serve-noma-cost",
+        "fly-and-serve-tdma-slots",
+        "fly-and-serve-tdma-energy",
+        "fly-and-serve-tdma-cost",
+        "local-cost",
+        "hover-endurance",
+        "economical-endurance",
+        "economical-speed",
     )
     noma, tdma = heuristics["fly-and-serve", "noma"], heuristics["fly-and-serve", "tdma"]
     assert noma.feasible and tdma.feasible
@@ -192,12 +167,9 @@ def test_fly_and_serve_and_endurance_on_the_default_scenario(scenario, heuristic
 
 # --- "Baselines" --------------------------------------------------------------------------------
 def test_the_local_baseline(scenario, heuristics):
-    printed = stated(
-        BASELINES,
-        "`local`: {} slots at the defaults, delay L_k C_k / F_max = {} s per user, {} J per "
-        "user, cost {}.",
+    slots, delay_s, energy_j, cost = claimed(
+        "local-slots", "local-user-delay", "local-user-energy", "local-cost"
     )
-    slots, delay_s, energy_j, cost = printed
     local = heuristics["local"]
     assert local.feasible and local.uav_energy_j == 0.0
     assert_printed((local.num_slots, local.cost), (slots, cost))
@@ -206,26 +178,17 @@ def test_the_local_baseline(scenario, heuristics):
 
 
 def test_shared_hover_costs_on_the_paper_scenario(heuristics):
-    printed = stated(BASELINES, "(paper scenario: {} NOMA, {} TDMA)")
+    printed = claimed("shared-hover-noma-cost", "shared-hover-tdma-cost")
     noma, tdma = heuristics["shared-hover", "noma"], heuristics["shared-hover", "tdma"]
     assert noma.feasible and tdma.feasible
     assert_printed((noma.cost, tdma.cost), printed)
 
 
 def test_where_the_heuristics_are_feasible(scenario):
-    (layouts,) = stated(BASELINES, "and, for NOMA, on the {} seeded random layouts we tried")
+    """docs/baselines.md and docs/sca.md: on how many of the seeded layouts each heuristic is
+    feasible."""
+    layouts, out_of_energy = claimed("random-layouts", "fly-and-serve-tdma-energy-short")
     assert int(layouts) == len(RANDOM_LAYOUTS)
-    (also,) = stated(
-        BASELINES, "is feasible on the paper's and the {} random layouts in both schemes"
-    )
-    assert int(also) == len(RANDOM_LAYOUTS)
-    out_of_energy, tried, shared = stated(
-        SCA_PAGE,
-        "With TDMA fly-and-serve runs out of UAV energy on {} of the {} seeded layouts; the "
-        "shared hover point serves all K shares at once and is feasible on all {}, in both "
-        "schemes.",
-    )
-    assert int(tried) == int(shared) == len(RANDOM_LAYOUTS)
     energy_short = 0
     for seed in RANDOM_LAYOUTS:
         layout = with_random_users(scenario, seed)
@@ -240,11 +203,7 @@ def test_where_the_heuristics_are_feasible(scenario):
 
 
 def test_loitering_against_hovering(scenario):
-    printed = stated(
-        BASELINES,
-        "at a waypoint the UAV flies one slot out and one back at the economical speed ({} m/s, "
-        "{} W) instead of hovering ({} W)",
-    )
+    printed = claimed("economical-speed", "economical-power", "hover-power")
     assert_printed(
         (
             economical_speed_mps(scenario),
@@ -304,11 +263,11 @@ def test_sca_starts_on_the_random_layouts(scenario):
 def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
     """The starts of the polishing examples (docs/sca.md); the polished costs (20 rounds from each
     start, 15-25 s apiece) are measurements, not rerun here."""
-    noma_start, _, _, tdma_start, _, _, sca_noma, sca_tdma = stated(
-        SCA_PAGE,
-        "Paper layout, 20 rounds, from fly-and-serve: NOMA {} to {} ({} s), TDMA {} to {} ({} s), "
-        "against {} and {} from the optimiser's own start (the serial plan in NOMA, shared-hover "
-        "in TDMA).",
+    noma_start, tdma_start, sca_noma, sca_tdma = claimed(
+        "polish-fly-and-serve-noma-start",
+        "polish-fly-and-serve-tdma-start",
+        "sca-noma-cost",
+        "sca-tdma-cost",
     )
     assert_printed(
         (
@@ -322,14 +281,10 @@ def test_the_starts_of_the_polishing_examples(scenario, heuristics, sca):
     )
     from test_sca_start_plan import plan_with_local_tail  # the test docs/sca.md cites
 
-    printed = stated(
-        SCA_PAGE,
-        "NOMA, cut {} slots early ({} slots), {} to {}, every task now done before the UAV "
-        "leaves; TDMA, cut {} early ({} slots), {} to {}, a {}-slot tail kept.",
-    )
-    for scheme, (early, slots, start_cost) in zip(
-        SCHEMES, (printed[0:3], printed[4:7]), strict=True
-    ):
+    for scheme in SCHEMES:
+        early, slots, start_cost = claimed(
+            *(f"polish-tail-{scheme}-{part}" for part in ("cut", "slots", "start"))
+        )
         serving = shared_hover_plan(scenario, scheme).num_slots - int(early)
         start = plan_with_local_tail(scenario, scheme, serving)
         judged = evaluate(scenario, start, scheme)
@@ -368,21 +323,22 @@ def test_the_lower_bound_table(heuristics, sca, bounds):
         )
         spread = sca_spread(optimised)
         assert_printed(computed, printed, (0, 0, 0, spread, 100 * spread / bound.value, 0, 0))
-    order = stated(BOUND_PAGE, "In NOMA the bound's completion order (users {}, {}, {}, {}, {})")
-    assert bounds["noma"].order == tuple(int(user) for user in order)
+    (order,) = claimed("bound-noma-order")  # docs/bound.md's sentence, "users 1, 3, ..."
+    assert bounds["noma"].order == tuple(int(user) for user in order.split(", "))
+    # docs/baselines.md: the serial plan in that order, SCA/BCD's NOMA start, and its cost
+    assert sca["noma"].start_method == f"serial ({order})"
+    assert_printed((sca["noma"].start_cost,), claimed("serial-noma-cost"))
 
 
 # --- "The environment" --------------------------------------------------------------------------
 def test_the_environment_normalisers(scenario):
+    """docs/drl.md: R^sec_max ("a fifth of that TDMA") and the slots the budget lasts."""
     from drl.env import peak_secrecy_rate_bps
 
-    (noma,) = stated(
-        DRL_PAGE, "no secrecy rate of the scheme exceeds it ({} Mbit/s NOMA, a fifth of that"
-    )
+    noma, slots = claimed("peak-secrecy-rate-noma", "economical-slots")
     assert as_printed(peak_secrecy_rate_bps(scenario, "noma") / 1e6, noma) == noma
     tdma = peak_secrecy_rate_bps(scenario, "tdma")
     assert math.isclose(tdma, peak_secrecy_rate_bps(scenario, "noma") / scenario.num_users)
-    (slots,) = stated(DRL_PAGE, "above the ~{} slots the budget lasts at the most economical speed")
     economical_slots = scenario.uav_energy_budget_j / (
         cheapest_propulsion_power_w(scenario) * scenario.slot_s
     )
@@ -392,7 +348,8 @@ def test_the_environment_normalisers(scenario):
 # --- numbers the pages repeat as references ----------------------------------------------------
 def test_the_references_beside_the_learners(heuristics, sca):
     """Where docs/drl.md holds the learners against the deterministic methods: its tables'
-    references (their data file, docs/data/references.csv) and two sentences."""
+    references (their data file, docs/data/references.csv) and two sentences (their numbers in
+    docs/data/claims.csv)."""
     references = {(row["method"], row["scheme"]): row for row in recorded("references")}
     assert len(references) == 7  # all-local, and three methods in both schemes
     for scheme in SCHEMES:
@@ -410,13 +367,15 @@ def test_the_references_beside_the_learners(heuristics, sca):
     assert_printed(
         (heuristics["local"].cost, heuristics["local"].num_slots), (local["cost"], local["slots"])
     )
-    targets = stated(DRL_PAGE, "issue 10 (NOMA mean <= {}, TDMA mean <= {})")
+    # the two sentences' numbers (issue 10's targets, SCA/BCD's own NOMA result), which
+    # docs/baselines.md and docs/sca.md show too: docs/data/claims.csv's
+    targets = claimed("shared-hover-noma-cost", "shared-hover-tdma-cost")
     assert_printed(
         (heuristics["shared-hover", "noma"].cost, heuristics["shared-hover", "tdma"].cost),
         targets,
     )
-    (own_start,) = stated(DRL_PAGE, "polished_plan.csv`; SCA/BCD from its heuristic start {})")
-    assert_printed((sca["noma"].cost,), (own_start,), (sca_spread(sca["noma"].cost),))
+    own_start = claimed("sca-noma-cost")
+    assert_printed((sca["noma"].cost,), own_start, (sca_spread(sca["noma"].cost),))
 
 
 # --- the figures' all-local points (the only deterministic ones; the rest are studies) ----------
@@ -425,10 +384,11 @@ def test_the_local_points_of_the_figures(scenario):
         changed = dataclasses.replace(scenario, **changes)
         return evaluate(changed, local_plan(changed)).cost
 
-    weights = stated(RESULTS, "reproduces at every w1 for SCA/BCD (w1 = {} / {} / {}:")
-    printed = stated(RESULTS, "Local {} / {} / {}) and for the 30-episode DDPG")
+    levels = ("low", "mid", "high")
+    weights = claimed(*(f"fig4-w1-{level}" for level in levels))
+    printed = claimed(*(f"fig4-local-{level}" for level in levels))
     assert_printed([local_cost(energy_weight=float(w)) for w in weights], printed)  # Fig. 4
-    smallest, largest = stated(RESULTS, "(`uavmec study data-size`: L_k from {} to {} Mbit)")
-    printed = stated(RESULTS, "Local {} to {}. DDPG's points")
+    smallest, largest = claimed("fig6-task-smallest", "fig6-task-largest")
+    printed = claimed("fig6-local-smallest", "fig6-local-largest")
     sizes = (float(smallest) * 1e6, float(largest) * 1e6)
     assert_printed([local_cost(task_bits=bits) for bits in sizes], printed)  # Fig. 6

@@ -3,9 +3,11 @@
 Each block is exactly what the script makes from the committed CSVs, so a page that disagrees
 with its data (a stale page, or a CSV edited without rerunning the script) fails here; the
 README's headline table is one of the blocks and says on what machine and budget the learners'
-rows were made. The numbers of the deterministic methods in those CSVs are recomputed from the
-library by tests/test_readme_claims.py; the CSVs' own consistency (a mean inside its interval,
-"x best" the ratio to the best all-feasible row) is checked here.
+rows were made. The same holds for the inline values of the pages' sentences
+(``<!-- value: NAME -->...<!-- end value -->``, from docs/data/claims.csv). The numbers of the
+deterministic methods in those CSVs are recomputed from the library by
+tests/test_readme_claims.py; the CSVs' own consistency (a mean inside its interval, "x best" the
+ratio to the best all-feasible row) is checked here.
 """
 
 import importlib.util
@@ -69,6 +71,55 @@ def test_text_outside_the_blocks_is_left_alone():
         ["compare-default", "compare-from-scratch"],
         [],
     )
+
+
+def test_a_stale_inline_value_is_found_and_rewritten():
+    page = (ROOT / "docs" / "bound.md").read_text(encoding="utf-8")
+    value = "<!-- value: bound-noma-order -->1, 3, 2, 5, 4<!-- end value -->"
+    assert page.count(value) == 1
+    stale = page.replace(value, value.replace("1, 3", "3, 1"))
+    rewritten, found, names = make_results.rewrite_values(stale)
+    assert found == names == ["bound-noma-order"]
+    assert rewritten == page  # only the value changes, and back to what claims.csv says
+    assert make_results.rewrite_values(page)[2] == []
+
+
+def test_a_sentence_reworded_around_its_values_is_left_alone():
+    page = (ROOT / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    reworded = page.replace("Flight endurance is", "The UAV's endurance is", 1)
+    assert reworded != page
+    new, found, stale = make_results.rewrite_values(reworded)
+    assert new == reworded and stale == [] and "hover-endurance" in found
+
+
+def test_every_claim_is_shown_on_the_pages_its_row_names():
+    """Each row of docs/data/claims.csv: a value as printed, a kind, and pages that show it."""
+    rows = make_results.claims()
+    assert rows and all(row["value"] and row["page"] for row in rows.values())
+    for name, row in rows.items():
+        for page in row["page"].split():
+            text = (ROOT / page).read_text(encoding="utf-8")
+            assert f"<!-- value: {name} -->{row['value']}<!-- end value -->" in text, (name, page)
+
+
+def test_a_claim_on_other_pages_than_its_row_says_is_refused(monkeypatch):
+    rows = make_results.claims()
+    rows["local-cost"] = {**rows["local-cost"], "page": "docs/scenarios.md"}
+    monkeypatch.setattr(make_results, "claims", lambda: rows)
+    with pytest.raises(make_results.BlockError, match="'local-cost' is on"):
+        make_results.run(check=True)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("<!-- value: nonesuch -->1<!-- end value -->", "unknown inline value"),
+        ("<!-- value: local-cost -->500.05\n<!-- end value -->", "no '<!-- end value -->'"),
+    ],
+)
+def test_broken_inline_values_are_refused(text, message):
+    with pytest.raises(make_results.BlockError, match=message):
+        make_results.rewrite_values(text)
 
 
 @pytest.mark.parametrize(

@@ -22,7 +22,7 @@ from model.transition import (
     FEASIBILITY_RTOL,
     gains_to_uav,
     initial_state,
-    layout,
+    positions_of,
     secrecy_shortfall_bps,
     slot_rates,
 )
@@ -94,7 +94,7 @@ def test_an_episode_that_ends_in_its_last_allowed_slot_is_terminated_not_truncat
     # Tasks of 1e4 bit are finished by local computing at F_max in the first slot.
     env = UavMecEnv(dataclasses.replace(scenario, task_bits=1e4), max_slots=1, shield=shield)
     env.reset()
-    slices = env.action_layout
+    slices = env.action_slices
     action = np.zeros(slices.size, dtype=np.float32)
     action[slices.cpu] = 1.0
     assert env.step(action)[2:4] == (True, False)
@@ -216,7 +216,7 @@ def test_the_observed_secrecy_rates_are_those_at_the_slots_start(scenario, shiel
     env = UavMecEnv(secure, shield=shield)
     env.reset()
     start = env._state.position_m.copy()
-    slices = env.action_layout
+    slices = env.action_slices
     action = np.full(slices.size, 0.9, dtype=np.float32)
     action[slices.motion] = 1.0, 0.5, 0.0  # V_max along +x, level
     observation, *_ = env.step(action)
@@ -227,12 +227,12 @@ def test_the_observed_secrecy_rates_are_those_at_the_slots_start(scenario, shiel
 
     def observed(position):
         rates = slot_rates(
-            secure, layout(secure), gains_to_uav(secure, layout(secure), position), power,
-            scheme="noma",
+            secure, positions_of(secure), gains_to_uav(secure, positions_of(secure), position),
+            power, scheme="noma",
         )  # fmt: skip
         return np.clip(rates.secrecy_bps / env._secrecy_scale, 0.0, 1.0)
 
-    seen = observation[env.observation_layout.secrecy]
+    seen = observation[env.observation_slices.secrecy]
     np.testing.assert_allclose(seen, observed(start), rtol=1e-6)
     assert np.abs(observed(end) - observed(start)).max() > 1e-3
 
@@ -240,25 +240,25 @@ def test_the_observed_secrecy_rates_are_those_at_the_slots_start(scenario, shiel
 # --- the safety layer's secrecy test at R^sec_min ------------------------------------------
 def _lone_transmitter(scenario, user, power_w):
     """The rates of `user` alone at `power_w` at the start position, and the layer's inputs."""
-    layout_ = layout(scenario)
-    gain = gains_to_uav(scenario, layout_, initial_state(scenario).position_m)
+    positions = positions_of(scenario)
+    gain = gains_to_uav(scenario, positions, initial_state(scenario).position_m)
     power = np.zeros(scenario.num_users)
     power[user] = power_w
-    rates = slot_rates(scenario, layout_, gain, power, scheme="noma")
-    return layout_, gain, power, float(rates.secrecy_bps[user])
+    rates = slot_rates(scenario, positions, gain, power, scheme="noma")
+    return positions, gain, power, float(rates.secrecy_bps[user])
 
 
 @pytest.mark.parametrize("scheme", ["noma", "tdma"])
 def test_a_transmission_at_or_within_tolerance_of_the_floor_is_left_alone(scenario, scheme):
     user, power_w = 2, 0.3 * scenario.max_tx_power_w
-    layout_, gain, power, _ = _lone_transmitter(scenario, user, power_w)
-    rate = float(slot_rates(scenario, layout_, gain, power, scheme=scheme).secrecy_bps[user])
+    positions, gain, power, _ = _lone_transmitter(scenario, user, power_w)
+    rate = float(slot_rates(scenario, positions, gain, power, scheme=scheme).secrecy_bps[user])
     assert rate > 0.0
     # At the floor, a hair above it, and below it by less than the model's tolerance.
     for floor in (rate, rate * (1.0 - 1e-12), rate * (1.0 + 0.5 * FEASIBILITY_RTOL)):
         at_floor = dataclasses.replace(scenario, min_secrecy_rate_bps=floor)
         assert secrecy_shortfall_bps(np.array([rate]), at_floor)[0] == 0.0
-        kept, rates = secure_powers(at_floor, layout_, gain, power, scheme=scheme)
+        kept, rates = secure_powers(at_floor, positions, gain, power, scheme=scheme)
         assert_array_equal(kept, power)
         assert rates.secrecy_bps[user] == rate
 
@@ -266,18 +266,18 @@ def test_a_transmission_at_or_within_tolerance_of_the_floor_is_left_alone(scenar
 @pytest.mark.parametrize("scheme", ["noma", "tdma"])
 def test_a_transmission_below_the_floor_beyond_tolerance_is_raised_to_it(scenario, scheme):
     user, power_w = 2, 0.3 * scenario.max_tx_power_w
-    layout_, gain, power, _ = _lone_transmitter(scenario, user, power_w)
-    rate = float(slot_rates(scenario, layout_, gain, power, scheme=scheme).secrecy_bps[user])
+    positions, gain, power, _ = _lone_transmitter(scenario, user, power_w)
+    rate = float(slot_rates(scenario, positions, gain, power, scheme=scheme).secrecy_bps[user])
     floor = rate * (1.0 + 4.0 * FEASIBILITY_RTOL)
     above = dataclasses.replace(scenario, min_secrecy_rate_bps=floor)
     assert secrecy_shortfall_bps(np.array([rate]), above)[0] > 0.0
-    raised, rates = secure_powers(above, layout_, gain, power, scheme=scheme)
+    raised, rates = secure_powers(above, positions, gain, power, scheme=scheme)
     assert raised[user] > power[user] and raised[user] <= scenario.max_tx_power_w
     assert secrecy_shortfall_bps(rates.secrecy_bps[user : user + 1], above)[0] == 0.0
     # The least secure power, not more: just below it the transmission is short again.
     lower = power.copy()
     lower[user] = raised[user] * (1.0 - 1e-6)
-    short = slot_rates(above, layout_, gain, lower, scheme=scheme).secrecy_bps[user]
+    short = slot_rates(above, positions, gain, lower, scheme=scheme).secrecy_bps[user]
     assert secrecy_shortfall_bps(np.array([short]), above)[0] > 0.0
     assert_array_equal(np.delete(raised, user), np.delete(power, user))  # nobody else moved
 
@@ -295,11 +295,11 @@ def test_a_reset_after_an_episode_starts_the_mission_afresh(scenario):
         [*scenario.area_m, scenario.max_altitude_m]
     )
     np.testing.assert_allclose(
-        first[env.observation_layout.position], start[list(POSITION_EXPANSION)], rtol=1e-7
+        first[env.observation_slices.position], start[list(POSITION_EXPANSION)], rtol=1e-7
     )
-    assert (first[env.observation_layout.energy] == 1.0).all()
-    assert (first[env.observation_layout.secrecy] == 0.0).all()
-    assert (first[env.observation_layout.remaining] == 1.0).all()
+    assert (first[env.observation_slices.energy] == 1.0).all()
+    assert (first[env.observation_slices.secrecy] == 0.0).all()
+    assert (first[env.observation_slices.remaining] == 1.0).all()
     with pytest.raises(RuntimeError, match="nothing to export"):
         env.export_plan()  # the last episode's slots are gone
 

@@ -13,7 +13,7 @@ from model.scenario import Scenario, with_random_users
 from model.transition import (
     gains_to_uav,
     initial_state,
-    layout,
+    positions_of,
     secrecy_shortfall_bps,
     slot_rates,
     slot_transition,
@@ -49,7 +49,7 @@ def test_every_shielded_slot_of_a_random_walk_breaks_nothing(
     layout_seed, scheme, action_seed, towards_disk, slot_s
 ):
     s = with_random_users(Scenario(slot_s=slot_s), layout_seed)
-    lay = layout(s)
+    pos = positions_of(s)
     rng = np.random.default_rng(action_seed)
     state = initial_state(s)
     disk_point = np.array([*s.eve_centre, s.eve_altitude_m + 5.0])
@@ -58,10 +58,10 @@ def test_every_shielded_slot_of_a_random_walk_breaks_nothing(
         if towards_disk:  # aim at E's disk so that collision avoidance has work to do
             heading = heading + 0.7 * (disk_point - heading)
         decision = shield_decision(
-            s, lay, state.position_m, state.remaining_bits, heading, power, cpu, scheme=scheme
+            s, pos, state.position_m, state.remaining_bits, heading, power, cpu, scheme=scheme
         )
         outcome = slot_transition(
-            s, lay, state, decision.next_position_m, decision.tx_power_w, decision.cpu_hz,
+            s, pos, state, decision.next_position_m, decision.tx_power_w, decision.cpu_hz,
             scheme=scheme,
         )  # fmt: skip
         assert _broken(outcome.flows.violations) == {}
@@ -72,7 +72,7 @@ def test_every_shielded_slot_of_a_random_walk_breaks_nothing(
         assert not (decision.tx_power_w[power == 0.0] > 0.0).any()
         # Idempotent: the layer leaves its own output as it is.
         again = shield_decision(
-            s, lay, state.position_m, state.remaining_bits, decision.next_position_m,
+            s, pos, state.position_m, state.remaining_bits, decision.next_position_m,
             decision.tx_power_w, decision.cpu_hz, scheme=scheme,
         )  # fmt: skip
         assert np.array_equal(again.next_position_m, decision.next_position_m)
@@ -84,13 +84,13 @@ def test_every_shielded_slot_of_a_random_walk_breaks_nothing(
             break
 
 
-def test_the_least_secure_power_is_secure_and_anything_less_is_not(scenario, paper_layout, rng):
+def test_the_least_secure_power_is_secure_and_anything_less_is_not(scenario, paper_positions, rng):
     for scheme, share in (("noma", 1.0), ("tdma", 1.0 / scenario.num_users)):
         for _ in range(300):
             position = np.array([*rng.uniform(0, 500, 2), rng.uniform(100, 150)])
-            gain = gains_to_uav(scenario, paper_layout, position)
+            gain = gains_to_uav(scenario, paper_positions, position)
             power = rng.uniform(0.001, 0.1, 5) * (rng.uniform(size=5) < 0.7)
-            rates = slot_rates(scenario, paper_layout, gain, power, scheme=scheme)
+            rates = slot_rates(scenario, paper_positions, gain, power, scheme=scheme)
             least = least_secure_power_w(
                 rates.sinr_at_uav, rates.sinr_at_eve, power, scenario.min_secrecy_rate_bps,
                 scenario.bandwidth_hz, share,
@@ -99,12 +99,12 @@ def test_the_least_secure_power_is_secure_and_anything_less_is_not(scenario, pap
             for user in np.flatnonzero(power > 0.0):
                 trial = power.copy()
                 trial[user] = least[user] if np.isfinite(least[user]) else 1e3
-                secrecy = slot_rates(scenario, paper_layout, gain, trial, scheme=scheme)
+                secrecy = slot_rates(scenario, paper_positions, gain, trial, scheme=scheme)
                 shortfall = secrecy_shortfall_bps(secrecy.secrecy_bps, scenario)[user]
                 if np.isfinite(least[user]):
                     assert shortfall == 0.0
                     trial[user] = least[user] * (1 - 1e-6)
-                    below = slot_rates(scenario, paper_layout, gain, trial, scheme=scheme)
+                    below = slot_rates(scenario, paper_positions, gain, trial, scheme=scheme)
                     assert below.secrecy_bps[user] < scenario.min_secrecy_rate_bps
                 else:  # no power is secure: not even 1 kW
                     assert shortfall > 0.0
@@ -193,16 +193,16 @@ def test_a_too_long_step_is_cut_to_v_max(scenario):
     assert moved and np.linalg.norm(end - here) == pytest.approx(10.0)
 
 
-def test_insecure_users_are_raised_or_silenced_and_secure_ones_kept(scenario, paper_layout):
+def test_insecure_users_are_raised_or_silenced_and_secure_ones_kept(scenario, paper_positions):
     s = scenario
     state = initial_state(s)
     power = np.full(s.num_users, 0.02)
     decision = shield_decision(
-        s, paper_layout, state.position_m, state.remaining_bits, state.position_m, power,
+        s, paper_positions, state.position_m, state.remaining_bits, state.position_m, power,
         np.full(s.num_users, 1e8), scheme="noma",
     )  # fmt: skip
     before = slot_rates(
-        s, paper_layout, gains_to_uav(s, paper_layout, state.position_m), power, scheme="noma"
+        s, paper_positions, gains_to_uav(s, paper_positions, state.position_m), power, scheme="noma"
     )
     insecure = secrecy_shortfall_bps(before.secrecy_bps, s) > 0.0
     changed = decision.raised | decision.silenced
@@ -213,30 +213,30 @@ def test_insecure_users_are_raised_or_silenced_and_secure_ones_kept(scenario, pa
     assert (decision.tx_power_w[decision.silenced] == 0.0).all()
 
 
-def test_the_uav_cpu_bound_silences_the_smallest_contributors(paper_layout):
+def test_the_uav_cpu_bound_silences_the_smallest_contributors(paper_positions):
     # A UAV CPU that takes barely one user's secure rate: the layer keeps the CPU within it.
     s = Scenario(max_uav_cpu_hz=2.0e9)
-    lay = layout(s)
+    pos = positions_of(s)
     state = initial_state(s)
     here = np.array([150.0, 250.0, 100.0])
     decision = shield_decision(
-        s, lay, here, state.remaining_bits, here, np.full(s.num_users, 0.1),
+        s, pos, here, state.remaining_bits, here, np.full(s.num_users, 0.1),
         np.full(s.num_users, 1e8), scheme="tdma",
     )  # fmt: skip
     outcome = slot_transition(
-        s, lay, state._replace(position_m=here), here, decision.tx_power_w, decision.cpu_hz,
+        s, pos, state._replace(position_m=here), here, decision.tx_power_w, decision.cpu_hz,
         scheme="tdma",
     )  # fmt: skip
     assert outcome.flows.violations.uav_cpu == 0.0
     assert decision.silenced.any()
 
 
-def test_idle_users_are_zeroed(scenario, paper_layout):
+def test_idle_users_are_zeroed(scenario, paper_positions):
     state = initial_state(scenario)
     remaining = state.remaining_bits.copy()
     remaining[2] = 0.0
     decision = shield_decision(
-        scenario, paper_layout, state.position_m, remaining, state.position_m,
+        scenario, paper_positions, state.position_m, remaining, state.position_m,
         np.full(5, 0.05), np.full(5, 1e8), scheme="noma",
     )  # fmt: skip
     assert decision.tx_power_w[2] == 0.0 and decision.cpu_hz[2] == 0.0
@@ -247,11 +247,11 @@ def test_the_pass_bound_covers_every_raise_and_silencing():
     assert max_secrecy_passes(5) == 5 * 6 + 5 + 1
 
 
-def test_non_finite_proposals_are_refused(scenario, paper_layout):
+def test_non_finite_proposals_are_refused(scenario, paper_positions):
     state = initial_state(scenario)
     with pytest.raises(ValueError, match=r"tx_power_w .* non-finite"):
         shield_decision(
-            scenario, paper_layout, state.position_m, state.remaining_bits, state.position_m,
+            scenario, paper_positions, state.position_m, state.remaining_bits, state.position_m,
             np.full(5, np.nan), np.full(5, 1e8), scheme="noma",
         )  # fmt: skip
 
@@ -265,22 +265,22 @@ def test_a_user_the_eavesdropper_can_sit_on_is_silenced(scheme, floor_bps):
     users = list(Scenario().users_xy_m)
     users[3] = Scenario().eve_centre_xy_m
     s = Scenario(eve_altitude_m=0.0, users_xy_m=users, min_secrecy_rate_bps=floor_bps)
-    lay = layout(s)
-    assert np.isposinf(lay.eve.user_gain_ub[3]) and np.isfinite(lay.eve.user_gain_ub[[0, 4]]).all()
+    pos = positions_of(s)
+    assert np.isposinf(pos.eve.user_gain_ub[3]) and np.isfinite(pos.eve.user_gain_ub[[0, 4]]).all()
     state = initial_state(s)
     everyone = np.full(s.num_users, s.max_tx_power_w)
     decision = shield_decision(
-        s, lay, state.position_m, state.remaining_bits, state.position_m, everyone,
+        s, pos, state.position_m, state.remaining_bits, state.position_m, everyone,
         np.zeros(s.num_users), scheme=scheme,
     )  # fmt: skip
     assert decision.tx_power_w[3] == 0.0 and decision.silenced[3]
     rates = slot_rates(
-        s, lay, gains_to_uav(s, lay, state.position_m), decision.tx_power_w, scheme=scheme
+        s, pos, gains_to_uav(s, pos, state.position_m), decision.tx_power_w, scheme=scheme
     )
     assert not np.isnan(rates.secrecy_bps).any()
     assert not (secrecy_shortfall_bps(rates.secrecy_bps, s) * (decision.tx_power_w > 0)).any()
     # Sending, its worst case is unbounded and its secrecy rate 0; its least power is inf.
-    loud = slot_rates(s, lay, gains_to_uav(s, lay, state.position_m), everyone, scheme=scheme)
+    loud = slot_rates(s, pos, gains_to_uav(s, pos, state.position_m), everyone, scheme=scheme)
     assert np.isposinf(loud.at_eve_bps[3]) and loud.secrecy_bps[3] == 0.0
     least = least_secure_power_w(
         loud.sinr_at_uav, loud.sinr_at_eve, everyone, 0.9e6, s.bandwidth_hz, 1.0

@@ -5,7 +5,7 @@ import pytest
 
 from model.geometry import spherical_step_m
 from model.scenario import Scenario, with_random_users
-from model.transition import initial_state, layout, stack_layouts
+from model.transition import initial_state, positions_of, stack_positions
 from solvers.safety import safe_next_position, shield_decision
 
 BATCH = 48
@@ -17,10 +17,10 @@ def _rows(scenario, rng):
     s = scenario
     k = s.num_users
     scenarios = [with_random_users(s, int(seed)) for seed in rng.integers(0, 10_000, BATCH)]
-    layouts = [layout(one) for one in scenarios]
+    per_row = [positions_of(one) for one in scenarios]
     disk_point = np.array([*s.eve_centre, s.eve_altitude_m + 5.0])
     positions, remaining = [], []
-    for one, lay in zip(scenarios, layouts, strict=True):
+    for one, pos in zip(scenarios, per_row, strict=True):
         state = initial_state(one)
         here = state.position_m
         for _ in range(int(rng.integers(0, 25))):
@@ -30,7 +30,7 @@ def _rows(scenario, rng):
             )
             heading = heading + 0.6 * (disk_point - heading)
             here = shield_decision(
-                one, lay, here, state.remaining_bits, heading, unit[3 : 3 + k],
+                one, pos, here, state.remaining_bits, heading, unit[3 : 3 + k],
                 unit[3 + k :], scheme="noma",
             ).next_position_m  # fmt: skip
         positions.append(here)
@@ -47,7 +47,7 @@ def _rows(scenario, rng):
     proposed[towards] += 0.7 * (disk_point - proposed[towards])
     power = unit[:, 3 : 3 + k] * s.max_tx_power_w
     cpu = unit[:, 3 + k :] * s.max_user_cpu_hz
-    return layouts, here, np.array(remaining), proposed, power, cpu
+    return per_row, here, np.array(remaining), proposed, power, cpu
 
 
 @pytest.mark.parametrize("scheme", ["noma", "tdma"])
@@ -58,14 +58,14 @@ def _rows(scenario, rng):
 )
 def test_a_batch_of_decisions_is_shielded_row_for_row_exactly(scenario, scheme):
     rng = np.random.default_rng(7)
-    layouts, here, remaining, proposed, power, cpu = _rows(scenario, rng)
+    per_row, here, remaining, proposed, power, cpu = _rows(scenario, rng)
     batched = shield_decision(
-        scenario, stack_layouts(layouts), here, remaining, proposed, power, cpu, scheme=scheme
+        scenario, stack_positions(per_row), here, remaining, proposed, power, cpu, scheme=scheme
     )
     changed = 0
-    for row, lay in enumerate(layouts):
+    for row, pos in enumerate(per_row):
         alone = shield_decision(
-            scenario, lay, here[row], remaining[row], proposed[row], power[row], cpu[row],
+            scenario, pos, here[row], remaining[row], proposed[row], power[row], cpu[row],
             scheme=scheme,
         )  # fmt: skip
         for name, value in alone._asdict().items():
@@ -86,26 +86,26 @@ def test_batched_steps_end_where_steps_one_by_one_end():
     assert moved.any() and not moved.all()
 
 
-def test_one_layout_is_shared_by_every_row():
+def test_unstacked_positions_are_shared_by_every_row():
     scenario = Scenario()
     rng = np.random.default_rng(11)
     _, here, remaining, proposed, power, cpu = _rows(scenario, rng)
-    lay = layout(scenario)
-    batched = shield_decision(scenario, lay, here, remaining, proposed, power, cpu, scheme="noma")
+    pos = positions_of(scenario)
+    batched = shield_decision(scenario, pos, here, remaining, proposed, power, cpu, scheme="noma")
     for row in range(BATCH):
         alone = shield_decision(
-            scenario, lay, here[row], remaining[row], proposed[row], power[row], cpu[row],
+            scenario, pos, here[row], remaining[row], proposed[row], power[row], cpu[row],
             scheme="noma",
         )  # fmt: skip
         np.testing.assert_array_equal(batched.tx_power_w[row], alone.tx_power_w)
 
 
-def test_a_batch_of_layouts_must_match_the_decisions():
+def test_a_batch_of_positions_must_match_the_decisions():
     s = Scenario()
-    layouts = stack_layouts([layout(with_random_users(s, seed)) for seed in range(3)])
+    per_row = stack_positions([positions_of(with_random_users(s, seed)) for seed in range(3)])
     state = initial_state(s, (2,))
-    with pytest.raises(ValueError, match="a batch of 3 layouts for 2 decisions"):
+    with pytest.raises(ValueError, match="a batch of 3 user positions for 2 decisions"):
         shield_decision(
-            s, layouts, state.position_m, state.remaining_bits, state.position_m,
+            s, per_row, state.position_m, state.remaining_bits, state.position_m,
             np.zeros((2, s.num_users)), np.zeros((2, s.num_users)), scheme="noma",
         )  # fmt: skip

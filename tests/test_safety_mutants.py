@@ -11,7 +11,7 @@ from model.scenario import Scenario
 from model.transition import (
     gains_to_uav,
     initial_state,
-    layout,
+    positions_of,
     secrecy_shortfall_bps,
     slot_rates,
 )
@@ -215,8 +215,8 @@ TDMA_AT = np.array([415.0, 188.0, 120.0])
 TDMA_POWER = np.array([0.04, 0.06, 0.03, 0.03, 0.04])
 
 
-def _least(s, lay, gain, power, scheme):
-    rates = slot_rates(s, lay, gain, power, scheme=scheme)
+def _least(s, pos, gain, power, scheme):
+    rates = slot_rates(s, pos, gain, power, scheme=scheme)
     share = 1.0 if scheme == "noma" else 1.0 / s.num_users
     least = least_secure_power_w(
         rates.sinr_at_uav, rates.sinr_at_eve, power, s.min_secrecy_rate_bps, s.bandwidth_hz, share
@@ -225,34 +225,34 @@ def _least(s, lay, gain, power, scheme):
 
 
 def test_with_tdma_each_insecure_user_is_raised_within_p_max_or_silenced():
-    lay = layout(S)
-    gain = gains_to_uav(S, lay, TDMA_AT)
-    shortfall, least = _least(S, lay, gain, TDMA_POWER, "tdma")
+    pos = positions_of(S)
+    gain = gains_to_uav(S, pos, TDMA_AT)
+    shortfall, least = _least(S, pos, gain, TDMA_POWER, "tdma")
     assert (shortfall > 0).tolist() == [True, False, True, True, False]
     assert least[0] > S.max_tx_power_w and np.isposinf(least[3])
     assert TDMA_POWER[2] < least[2] <= S.max_tx_power_w
-    power, _ = secure_powers(S, lay, gain, TDMA_POWER, scheme="tdma")
+    power, _ = secure_powers(S, pos, gain, TDMA_POWER, scheme="tdma")
     assert_allclose(power, [0.0, 0.06, least[2], 0.0, 0.04], rtol=1e-12, atol=0)
 
 
 def test_a_least_secure_power_of_exactly_p_max_is_within_the_bound():
     # The same slot with P_max set to U3's least secure power: U3 is raised to P_max exactly.
-    lay = layout(S)
-    gain = gains_to_uav(S, lay, TDMA_AT)
-    least = _least(S, lay, gain, TDMA_POWER, "tdma")[1][2]
+    pos = positions_of(S)
+    gain = gains_to_uav(S, pos, TDMA_AT)
+    least = _least(S, pos, gain, TDMA_POWER, "tdma")[1][2]
     s = Scenario(max_tx_power_w=float(least))
-    power, _ = secure_powers(s, layout(s), gain, TDMA_POWER, scheme="tdma")
+    power, _ = secure_powers(s, positions_of(s), gain, TDMA_POWER, scheme="tdma")
     assert power[2] == least == s.max_tx_power_w
 
 
 def test_float32_powers_are_raised_in_double_precision():
     # float32 proposals give the float64 proposals' result, in float64 (a raise stored in a
     # float32 copy would round the least secure power).
-    lay = layout(S)
-    gain = gains_to_uav(S, lay, TDMA_AT)
+    pos = positions_of(S)
+    gain = gains_to_uav(S, pos, TDMA_AT)
     single = TDMA_POWER.astype(np.float32)
-    power, _ = secure_powers(S, lay, gain, single, scheme="tdma")
-    expected, _ = secure_powers(S, lay, gain, single.astype(float), scheme="tdma")
+    power, _ = secure_powers(S, pos, gain, single, scheme="tdma")
+    expected, _ = secure_powers(S, pos, gain, single.astype(float), scheme="tdma")
     assert power.dtype == np.float64
     assert_array_equal(power, expected)
 
@@ -261,15 +261,15 @@ def test_a_raise_that_costs_a_secure_user_its_security_is_refused():
     # NOMA at (110, 432, 150), U2 at 0.04 W (secure) and U4 at 0.05 W (insecure, least secure
     # power 0.076 W <= P_max). U4 is decoded after U2 at S, so its raise would leave U2 short of
     # R_min^sec: U4 is silenced instead, and U2 (secure alone) is kept.
-    lay = layout(S)
-    gain = gains_to_uav(S, lay, np.array([110.0, 432.0, 150.0]))
+    pos = positions_of(S)
+    gain = gains_to_uav(S, pos, np.array([110.0, 432.0, 150.0]))
     proposal = np.array([0.0, 0.04, 0.0, 0.05, 0.0])
-    shortfall, least = _least(S, lay, gain, proposal, "noma")
+    shortfall, least = _least(S, pos, gain, proposal, "noma")
     assert shortfall[1] == 0.0 < shortfall[3] and least[3] <= S.max_tx_power_w
     raised = proposal.copy()
     raised[3] = least[3]
-    assert _least(S, lay, gain, raised, "noma")[0][1] > 0.0
-    power, _ = secure_powers(S, lay, gain, proposal, scheme="noma")
+    assert _least(S, pos, gain, raised, "noma")[0][1] > 0.0
+    power, _ = secure_powers(S, pos, gain, proposal, scheme="noma")
     assert_array_equal(power, [0.0, 0.04, 0.0, 0.0, 0.0])
 
 
@@ -278,13 +278,13 @@ def test_a_user_insecure_at_its_own_least_power_is_silenced_not_raised_again():
     # difference of two rates near 0) misses R_min^sec by rounding; its least power read there
     # is itself. NOMA at (125, 473, 100), U1 alone.
     s = Scenario(min_secrecy_rate_bps=1e-3)
-    lay = layout(s)
-    gain = gains_to_uav(s, lay, np.array([125.0, 473.0, 100.0]))
+    pos = positions_of(s)
+    gain = gains_to_uav(s, pos, np.array([125.0, 473.0, 100.0]))
     proposal = np.array([0.05, 0.0, 0.0, 0.0, 0.0])
-    proposal[0] = _least(s, lay, gain, proposal, "noma")[1][0]
-    shortfall, least = _least(s, lay, gain, proposal, "noma")
+    proposal[0] = _least(s, pos, gain, proposal, "noma")[1][0]
+    shortfall, least = _least(s, pos, gain, proposal, "noma")
     assert shortfall[0] > 0.0 and least[0] == proposal[0]
-    power, _ = secure_powers(s, lay, gain, proposal, scheme="noma")
+    power, _ = secure_powers(s, pos, gain, proposal, scheme="noma")
     assert_array_equal(power, np.zeros(5))
 
 
@@ -297,10 +297,10 @@ def test_the_uav_cpu_bound_silences_the_smallest_contributor_first():
     # smallest, not U1, the first.
     here = np.array([367.0, 57.0, 100.0])
     everyone = np.full(5, S.max_tx_power_w)
-    free = safe_powers(S, layout(S), here, everyone, scheme="noma")
+    free = safe_powers(S, positions_of(S), here, everyone, scheme="noma")
     assert_array_equal(free, [0.1, 0.0, 0.1, 0.1, 0.0])
     s = Scenario(max_uav_cpu_hz=4.5e9)
-    bound = safe_powers(s, layout(s), here, everyone, scheme="noma")
+    bound = safe_powers(s, positions_of(s), here, everyone, scheme="noma")
     assert_array_equal(bound, [0.1, 0.0, 0.1, 0.0, 0.0])
 
 
@@ -309,9 +309,9 @@ def test_a_uav_cpu_of_one_hertz_silences_all_five_transmitters():
     # five silencings are made.
     here = np.array([219.0, 216.0, 100.0])
     everyone = np.full(5, S.max_tx_power_w)
-    assert_array_equal(safe_powers(S, layout(S), here, everyone, scheme="tdma"), everyone)
+    assert_array_equal(safe_powers(S, positions_of(S), here, everyone, scheme="tdma"), everyone)
     s = Scenario(max_uav_cpu_hz=1.0)
-    assert_array_equal(safe_powers(s, layout(s), here, everyone, scheme="tdma"), np.zeros(5))
+    assert_array_equal(safe_powers(s, positions_of(s), here, everyone, scheme="tdma"), np.zeros(5))
 
 
 # --- step 1 and the refusals, `shield_decision`.
@@ -320,7 +320,7 @@ def test_a_uav_cpu_of_one_hertz_silences_all_five_transmitters():
 def test_non_finite_positions_and_frequencies_are_refused_by_name():
     state = initial_state(S)
     here = state.position_m
-    args = (S, layout(S), here, state.remaining_bits)
+    args = (S, positions_of(S), here, state.remaining_bits)
     with pytest.raises(ValueError, match=r"^shield_decision: next_position_m = "):
         shield_decision(*args, here + np.nan, np.zeros(5), np.zeros(5), scheme="noma")
     with pytest.raises(ValueError, match=r"^shield_decision: cpu_hz = "):
@@ -333,7 +333,9 @@ def test_frequencies_are_clipped_into_zero_to_f_max_and_a_one_bit_user_is_active
     here = state.position_m
     bits = np.array([1.0, 0.0, 2.0, 5.0, 5.0])
     cpu = np.array([5e7, 5e7, 0.0, -3.0, 2e8])
-    decision = shield_decision(S, layout(S), here, bits, here, np.zeros(5), cpu, scheme="noma")
+    decision = shield_decision(
+        S, positions_of(S), here, bits, here, np.zeros(5), cpu, scheme="noma"
+    )
     assert_array_equal(decision.cpu_hz, [5e7, 0.0, 0.0, 0.0, 1e8])
 
 
@@ -345,7 +347,7 @@ def test_float32_proposals_are_clipped_in_double_precision():
     state = initial_state(s)
     here = np.array([219.0, 216.0, 100.0])
     decision = shield_decision(
-        s, layout(s), here, state.remaining_bits, here, np.ones(5, np.float32),
+        s, positions_of(s), here, state.remaining_bits, here, np.ones(5, np.float32),
         np.full(5, 2e8, np.float32), scheme="tdma",
     )  # fmt: skip
     assert_array_equal(decision.tx_power_w, np.full(5, 0.1))
@@ -359,7 +361,7 @@ def test_float32_proposals_are_clipped_in_double_precision():
 def test_the_tail_gives_one_bit_a_slot_at_f_max_and_an_idle_user_nothing():
     # U1 holds 1 bit (one slot), U3 50 001 (two: 1 bit is left after the first), the rest none.
     state = initial_state(S)._replace(remaining_bits=np.array([1.0, 0.0, 50_001.0, 0.0, 0.0]))
-    tail = local_tail(S, layout(S), state, scheme="tdma")
+    tail = local_tail(S, positions_of(S), state, scheme="tdma")
     assert tail.num_slots == 2
     assert_array_equal(tail.cpu_hz, [[1e8, 0, 1e8, 0, 0], [0, 0, 1e8, 0, 0]])
     assert_array_equal(tail.remaining_bits, [[0, 0, 1, 0, 0], [0, 0, 0, 0, 0]])
@@ -369,7 +371,7 @@ def test_the_tail_gives_one_bit_a_slot_at_f_max_and_an_idle_user_nothing():
 
 def test_the_tail_of_float32_bits_is_float64_even_with_no_slots():
     state = initial_state(S)._replace(remaining_bits=np.zeros(5, np.float32))
-    tail = local_tail(S, layout(S), state, scheme="noma")
+    tail = local_tail(S, positions_of(S), state, scheme="noma")
     assert tail.num_slots == 0 and tail.remaining_bits.dtype == np.float64
 
 

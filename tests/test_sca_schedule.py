@@ -19,7 +19,7 @@ def start():
 
 def secrecy_at(context, positions, power, active, user):
     flows = slot_flows(
-        context.scenario, context.layout, positions, positions, power, 0 * power, True, active
+        context.scenario, context.positions, positions, positions, power, 0 * power, True, active
     )
     return flows.secrecy_rate_bps[:, user]
 

@@ -9,7 +9,7 @@ from model.evaluate import evaluate
 from model.geometry import speed_mps
 from model.propulsion import economical_speed_mps
 from model.scenario import Scenario, with_random_users
-from model.transition import layout
+from model.transition import positions_of
 from solvers.baselines import (
     InfeasiblePlanError,
     NoFeasiblePlanError,
@@ -68,7 +68,7 @@ def test_starting_plan_is_the_cheapest_feasible_heuristic(scheme):
 def test_a_user_that_cannot_be_secure_anywhere_is_named():
     scenario = unreachable_user_scenario()
     with pytest.raises(NoFeasiblePlanError, match=r"^user 5: .*secrecy constraint \(ratesec\)"):
-        check_secrecy_reachable(scenario, layout(scenario), "noma")
+        check_secrecy_reachable(scenario, positions_of(scenario), "noma")
     # The optimiser ends with the same message, before any solve.
     with pytest.raises(NoFeasiblePlanError, match=r"user 5: its secrecy rate cannot reach"):
         optimize(scenario, "noma")
@@ -88,7 +88,7 @@ def test_a_user_the_eavesdropper_can_sit_on_is_named_with_the_reason(scheme):
 def test_reachable_users_pass_the_check():
     scenario = Scenario()
     for scheme in ("noma", "tdma"):
-        check_secrecy_reachable(scenario, layout(scenario), scheme)
+        check_secrecy_reachable(scenario, positions_of(scenario), scheme)
 
 
 def test_no_feasible_start_names_users_and_constraints():

@@ -13,7 +13,7 @@ from model.geometry import distance_to_disk_gradient, distance_to_disk_m, horizo
 from model.propulsion import blade_power_w, parasite_power_w, propulsion_power_w
 from model.rates import eve_worst_case_sinr, rate_bps, secrecy_rate_bps, uav_sinr
 from model.scenario import Scenario, random_users
-from model.transition import layout, slot_flows
+from model.transition import positions_of, slot_flows
 from solvers.sca.context import Context
 from solvers.sca.settings import SCASettings
 from solvers.sca.surrogates import (
@@ -35,40 +35,40 @@ def random_case(seed: int, slots: int):
     """A random layout, UAV positions and powers: what the model's secrecy rate depends on."""
     rng = np.random.default_rng(seed)
     users = random_users(SCENARIO, rng)
-    lay = layout(SCENARIO, users)
+    pos = positions_of(SCENARIO, users)
     xy = rng.uniform(0.0, 500.0, (slots, 2))
     altitude = rng.uniform(SCENARIO.min_altitude_m, SCENARIO.max_altitude_m, (slots, 1))
     positions = np.hstack([xy, altitude])
     gain = ground_to_air_gain(
         horizontal_distance_m(users, positions[:, None, :]), positions[:, None, 2], SCENARIO
     )
-    return rng, lay, gain, positions
+    return rng, pos, gain, positions
 
 
-def model_rate_difference_bps(lay, gain, power_w, noma: bool):
+def model_rate_difference_bps(pos, gain, power_w, noma: bool):
     """R_{k,S} - R^ub_{k,E} straight from model.rates: the secrecy rate before its [.]^+."""
     s = SCENARIO
     share = 1.0 if noma else 1.0 / s.num_users
     at_uav = rate_bps(uav_sinr(gain, power_w, s.noise_at_uav_w, noma=noma), s.bandwidth_hz, share)
     at_eve = rate_bps(
-        eve_worst_case_sinr(lay.eve, power_w, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
+        eve_worst_case_sinr(pos.eve, power_w, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
         s.bandwidth_hz,
         share,
     )
     return at_uav - at_eve
 
 
-def model_secrecy_bps(lay, gain, power_w, noma: bool):
+def model_secrecy_bps(pos, gain, power_w, noma: bool):
     """R^sec_k = [R_{k,S} - R^ub_{k,E}]^+, eq. (ratesec), with `model.rates.secrecy_rate_bps`."""
-    difference = model_rate_difference_bps(lay, gain, power_w, noma)
+    difference = model_rate_difference_bps(pos, gain, power_w, noma)
     return secrecy_rate_bps(difference, 0.0)
 
 
 @pytest.mark.parametrize("noma", [True, False])
 def test_dc_form_is_the_model_secrecy_rate(noma):
-    rng, lay, gain, _ = random_case(1, 40)
+    rng, pos, gain, _ = random_case(1, 40)
     power = rng.uniform(0.0, SCENARIO.max_tx_power_w, gain.shape) * (rng.random(gain.shape) < 0.7)
-    form = secrecy_dc_form(SCENARIO, lay, gain, noma=noma)
+    form = secrecy_dc_form(SCENARIO, pos, gain, noma=noma)
     log_of = {name: np.log(log_term_value(getattr(form, name), power)) for name in TERM_ORDER}
     nats = (
         log_of["uav_total"]
@@ -78,15 +78,15 @@ def test_dc_form_is_the_model_secrecy_rate(noma):
     )
     share = 1.0 if noma else 1.0 / SCENARIO.num_users
     rate = np.maximum(nats, 0.0) * SCENARIO.bandwidth_hz * share / np.log(2.0)
-    assert_allclose(rate, model_secrecy_bps(lay, gain, power, noma), rtol=1e-9, atol=1e-6)
+    assert_allclose(rate, model_secrecy_bps(pos, gain, power, noma), rtol=1e-9, atol=1e-6)
 
 
-def surrogate_at(lay, gain, expansion_w, point_w, schedule, noma):
+def surrogate_at(pos, gain, expansion_w, point_w, schedule, noma):
     """The cvxpy bounds expanded at `expansion_w`, evaluated at `point_w`. [bit/s]"""
     s = SCENARIO
     context = Context.build(s, "noma" if noma else "tdma", SCASettings())
     units = context.units
-    form = secrecy_dc_form(s, lay, gain, noma=noma)
+    form = secrecy_dc_form(s, pos, gain, noma=noma)
     offsets, weights = normalized_terms(form, expansion_w, units.power_w, schedule)
     shape = gain.shape
     power = cp.Variable(shape)
@@ -94,7 +94,7 @@ def surrogate_at(lay, gain, expansion_w, point_w, schedule, noma):
     weight_params = [
         [cp.Parameter(shape, value=weights[t, user]) for user in range(shape[1])] for t in range(4)
     ]
-    at_expansion = model_rate_difference_bps(lay, gain, expansion_w, noma) * schedule
+    at_expansion = model_rate_difference_bps(pos, gain, expansion_w, noma) * schedule
     at_expansion = at_expansion / units.rate_bps
     lower, upper = secrecy_rate_bounds(
         power, offset_params, weight_params, cp.Parameter(shape, value=at_expansion)
@@ -112,24 +112,24 @@ def surrogate_at(lay, gain, expansion_w, point_w, schedule, noma):
 def test_secrecy_surrogate_bounds_the_model_and_is_tight_at_the_expansion(seed, noma, spread):
     """lower <= the model's secrecy rate <= max(upper, 0) at random powers; equal at the
     expansion (to R_{k,S} - R^ub_{k,E}, which is the secrecy rate wherever it is positive)."""
-    rng, lay, gain, _ = random_case(seed, 6)
+    rng, pos, gain, _ = random_case(seed, 6)
     p_max = SCENARIO.max_tx_power_w
     schedule = rng.random(gain.shape) < 0.7
     expansion = rng.uniform(0.01, 1.0, gain.shape) * p_max * schedule
     # A random point, from the expansion itself (spread 0) to anywhere in [0, P_max] (spread 1).
     anywhere = rng.uniform(0.0, p_max, gain.shape)
     point = ((1.0 - spread) * expansion + spread * anywhere) * schedule
-    difference = model_rate_difference_bps(lay, gain, point, noma)
-    model = model_secrecy_bps(lay, gain, point, noma)
-    lower, upper = surrogate_at(lay, gain, expansion, point, schedule, noma)
+    difference = model_rate_difference_bps(pos, gain, point, noma)
+    model = model_secrecy_bps(pos, gain, point, noma)
+    lower, upper = surrogate_at(pos, gain, expansion, point, schedule, noma)
     tolerance = 1e-9 * SCENARIO.min_secrecy_rate_bps
     sending = schedule
     assert (lower[sending] <= difference[sending] + tolerance).all()
     assert (lower <= model + tolerance).all()
     assert (upper[sending] >= difference[sending] - tolerance).all()
     assert (np.maximum(upper, 0.0) >= model - tolerance).all()
-    lower0, upper0 = surrogate_at(lay, gain, expansion, expansion, schedule, noma)
-    difference0 = model_rate_difference_bps(lay, gain, expansion, noma)
+    lower0, upper0 = surrogate_at(pos, gain, expansion, expansion, schedule, noma)
+    difference0 = model_rate_difference_bps(pos, gain, expansion, noma)
     assert_allclose(lower0[sending], difference0[sending], rtol=1e-9, atol=1e-6)
     assert_allclose(upper0[sending], difference0[sending], rtol=1e-9, atol=1e-6)
     # A silent pair's surrogate is the constant 0: the model's secrecy rate of a silent user.
@@ -145,7 +145,7 @@ def test_secrecy_surrogates_touch_the_model_to_first_order(seed, noma):
     the model there. One-sided changes from p0 to p0 + eps d and to p0 - eps d along a random
     direction (each side on its own, so a kink cannot hide as it would in a central difference):
     the surrogates' and the model's agree to O(eps^2), for every scheduled user."""
-    rng, lay, gain, _ = random_case(seed, 6)
+    rng, pos, gain, _ = random_case(seed, 6)
     p_max = SCENARIO.max_tx_power_w
     schedule = rng.random(gain.shape) < 0.7
     expansion = rng.uniform(0.05, 1.0, gain.shape) * p_max * schedule
@@ -153,13 +153,13 @@ def test_secrecy_surrogates_touch_the_model_to_first_order(seed, noma):
     step = 1e-5 * p_max
 
     def surrogates(p):
-        return surrogate_at(lay, gain, expansion, p, schedule, noma)
+        return surrogate_at(pos, gain, expansion, p, schedule, noma)
 
-    base_model = model_rate_difference_bps(lay, gain, expansion, noma)
+    base_model = model_rate_difference_bps(pos, gain, expansion, noma)
     base_lower, base_upper = surrogates(expansion)
     for side in (1.0, -1.0):
         point = expansion + side * step * direction
-        model = model_rate_difference_bps(lay, gain, point, noma) - base_model
+        model = model_rate_difference_bps(pos, gain, point, noma) - base_model
         lower, upper = surrogates(point)
         scale = np.abs(model).max() + 1e-3  # bit/s over the step
         for bound in (lower - base_lower, upper - base_upper):
@@ -181,7 +181,7 @@ def test_position_gradient_is_the_first_order_change_of_the_model_rate():
     def first_order_error(step_m):
         moved = positions + step_m * direction
         exact = slot_flows(
-            SCENARIO, context.layout, moved, moved, power, 0 * power, True, active
+            SCENARIO, context.positions, moved, moved, power, 0 * power, True, active
         ).secrecy_rate_bps
         return np.abs(exact - rate - step_m * np.einsum("nkc,nc->nk", gradient, direction))
 

@@ -36,7 +36,7 @@ from model.scenario import MAX_LOCAL_SLOTS, Scenario, ScenarioError
 from model.transition import (
     FEASIBILITY_RTOL,
     gains_to_uav,
-    layout,
+    positions_of,
     secrecy_shortfall_bps,
     slot_rates,
     time_share,
@@ -186,12 +186,12 @@ def _allowed_position(s: Scenario, rng) -> np.ndarray:
     return candidate if gap >= s.min_eve_distance_m else s.uav_start
 
 
-def _check_bound(s: Scenario, lay, positions, power, uav_gain, scheme: str) -> int:
+def _check_bound(s: Scenario, pos, positions, power, uav_gain, scheme: str) -> int:
     """Leaks of the worst case at the sampled positions: E's SINR above its bound, or the true
     secrecy rate below the model's. NaN anywhere fails."""
     noma = scheme == "noma"
     share = time_share(scheme, s.num_users)
-    bound = eve_worst_case_sinr(lay.eve, power, s.jammer_power_w, s.noise_at_eve_w, noma=noma)
+    bound = eve_worst_case_sinr(pos.eve, power, s.jammer_power_w, s.noise_at_eve_w, noma=noma)
     actual = eve_actual_sinr(s, positions, power, noma=noma)
     assert not np.isnan(bound).any() and not np.isnan(actual).any()
     at_uav = rate_bps(uav_sinr(uav_gain, power, s.noise_at_uav_w, noma=noma), s.bandwidth_hz, share)
@@ -219,16 +219,16 @@ def test_the_worst_case_bounds_every_sampled_position_over_the_whole_range():
         rng = np.random.default_rng(seed)
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # no overflow nor invalid value passes unseen
-            lay = layout(s)
+            pos = positions_of(s)
             positions = _eve_positions(s, rng)
             for _ in range(3):
                 power = _powers(s, rng)
-                gain = gains_to_uav(s, lay, _allowed_position(s, rng))
+                gain = gains_to_uav(s, pos, _allowed_position(s, rng))
                 for scheme in ("noma", "tdma"):
-                    leaks = _check_bound(s, lay, positions, power, gain, scheme)
+                    leaks = _check_bound(s, pos, positions, power, gain, scheme)
                     counts["checks"] += positions.shape[0] * s.num_users
                     assert leaks == 0, f"{leaks} leaks in {s!r}"
-        if s.eve_altitude_m == 0.0 and np.isposinf(lay.eve.user_gain_ub).any():
+        if s.eve_altitude_m == 0.0 and np.isposinf(pos.eve.user_gain_ub).any():
             counts["eve on a user"] += 1
 
     check()
@@ -253,9 +253,9 @@ def test_the_layer_keeps_every_transmission_secure_over_the_whole_range():
         rng = np.random.default_rng(seed)
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            lay = layout(s)
+            pos = positions_of(s)
             positions = _eve_positions(s, rng)
-            unbounded = np.isposinf(lay.eve.user_gain_ub)
+            unbounded = np.isposinf(pos.eve.user_gain_ub)
             for scheme in ("noma", "tdma"):
                 here = _allowed_position(s, rng)
                 low = np.array([0.0, 0.0, s.min_altitude_m])
@@ -265,13 +265,13 @@ def test_the_layer_keeps_every_transmission_secure_over_the_whole_range():
                 cpu = rng.uniform(0.0, 1.2, s.num_users) * s.max_user_cpu_hz
                 power = rng.uniform(-0.1, 1.2, s.num_users) * s.max_tx_power_w
                 decision = shield_decision(
-                    s, lay, here, remaining, proposed, power, cpu, scheme=scheme
+                    s, pos, here, remaining, proposed, power, cpu, scheme=scheme
                 )
                 sent = decision.tx_power_w > 0.0
                 counts["transmissions"] += int(sent.sum())
                 assert not (sent & unbounded).any()  # E could sit on it: silenced
-                gain = gains_to_uav(s, lay, here)
-                rates = slot_rates(s, lay, gain, decision.tx_power_w, scheme=scheme)
+                gain = gains_to_uav(s, pos, here)
+                rates = slot_rates(s, pos, gain, decision.tx_power_w, scheme=scheme)
                 assert not np.isnan(rates.secrecy_bps).any()
                 assert not (secrecy_shortfall_bps(rates.secrecy_bps, s) * sent).any()
                 # Secure at every sampled position of E, not only by the model's bound.

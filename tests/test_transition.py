@@ -8,16 +8,16 @@ from model.scenario import random_users
 from model.transition import (
     SlotState,
     initial_state,
-    layout,
+    positions_of,
     slot_flows,
     slot_transition,
-    stack_layouts,
+    stack_positions,
 )
 
 
-def step(scenario, state, next_position, power, cpu, serving=True, scheme="noma", lay=None):
-    lay = layout(scenario) if lay is None else lay
-    return slot_transition(scenario, lay, state, next_position, power, cpu, serving, scheme=scheme)
+def step(scenario, state, next_position, power, cpu, serving=True, scheme="noma", pos=None):
+    pos = positions_of(scenario) if pos is None else pos
+    return slot_transition(scenario, pos, state, next_position, power, cpu, serving, scheme=scheme)
 
 
 def hover_state(scenario, position=(200.0, 250.0, 100.0), remaining=None):
@@ -161,7 +161,7 @@ def test_energy_overrun(scenario):
 def test_a_batch_steps_like_its_members(scenario, rng, scheme):
     batch = 6
     users = [random_users(scenario, rng) for _ in range(batch)]
-    layouts = [layout(scenario, u) for u in users]
+    per_row = [positions_of(scenario, u) for u in users]
     position = np.column_stack([rng.uniform(0, 500, (batch, 2)), rng.uniform(100, 150, batch)])
     remaining = rng.uniform(0, 1e8, (batch, 5)) * (rng.uniform(size=(batch, 5)) < 0.8)
     energy = rng.uniform(0, 2e4, batch)
@@ -171,12 +171,12 @@ def test_a_batch_steps_like_its_members(scenario, rng, scheme):
     cpu = rng.uniform(0, 1e8, (batch, 5))
     serving = rng.uniform(size=batch) < 0.8
     together = slot_transition(
-        scenario, stack_layouts(layouts), state, nxt, power, cpu, serving, scheme=scheme
+        scenario, stack_positions(per_row), state, nxt, power, cpu, serving, scheme=scheme
     )
     for b in range(batch):
         alone = slot_transition(
             scenario,
-            layouts[b],
+            per_row[b],
             SlotState(position[b], remaining[b], energy[b]),
             nxt[b],
             power[b],
@@ -209,11 +209,11 @@ def test_a_batch_steps_like_its_members(scenario, rng, scheme):
             )
 
 
-def test_slot_flows_broadcasts_over_slots(scenario, paper_layout):
+def test_slot_flows_broadcasts_over_slots(scenario, paper_positions):
     positions = np.tile([200.0, 250.0, 120.0], (4, 1))
     flows = slot_flows(
         scenario,
-        paper_layout,
+        paper_positions,
         positions,
         positions,
         np.full((4, 5), 0.05),

@@ -31,7 +31,7 @@ from model.cost import delay_price, energy_price
 from model.evaluate import Evaluation, evaluate
 from model.plan import Plan
 from model.scenario import Scenario
-from model.transition import Layout, layout, time_share
+from model.transition import Positions, positions_of, time_share
 from solvers.sca.settings import SCASettings
 
 __all__ = ["Context", "Iterate", "Units", "make_iterate", "merit_of", "worst_violation"]
@@ -72,12 +72,12 @@ class Units:
 
 @dataclass(frozen=True, eq=False)
 class Context:
-    """The fixed part of one optimisation: scenario, scheme, settings, layout and scales."""
+    """The fixed part of one optimisation: scenario, scheme, settings, user positions and scales."""
 
     scenario: Scenario
     scheme: str
     settings: SCASettings
-    layout: Layout
+    positions: Positions
     units: Units
     smoothing_bits: float  # epsilon of psi [bit]
 
@@ -88,7 +88,7 @@ class Context:
         if smoothing is None:
             smoothing = scenario.slot_s * scenario.min_secrecy_rate_bps
         units = Units.of(scenario, share)
-        return cls(scenario, scheme, settings, layout(scenario), units, smoothing)
+        return cls(scenario, scheme, settings, positions_of(scenario), units, smoothing)
 
     @property
     def noma(self) -> bool:
@@ -244,7 +244,7 @@ def make_iterate(context: Context, plan: Plan) -> Iterate:
     """
     evaluation = evaluate(context.scenario, plan, context.scheme)
     if evaluation.feasible:
-        sendable = ~np.isposinf(context.layout.eve.user_gain_ub)
+        sendable = ~np.isposinf(context.positions.eve.user_gain_ub)
         active = evaluation.trace.flows.active
         tidy = _tidied(plan, active, active & sendable)
         if tidy is not plan:

@@ -110,11 +110,11 @@ def secrecy_bound_values(context, iterate, window, params: SecrecyBoundParams):
     difference = flows.rate_at_uav_bps[live] - flows.rate_at_eve_bps[live]
     secrecy = pad_rows(difference, w) * schedule / units.rate_bps
     gain = ground_to_air_gain(
-        horizontal_distance_m(context.layout.users_xy_m, positions[:, None, :]),
+        horizontal_distance_m(context.positions.users_xy_m, positions[:, None, :]),
         positions[:, None, 2],
         s,
     )
-    form = secrecy_dc_form(s, context.layout, gain, noma=context.noma)
+    form = secrecy_dc_form(s, context.positions, gain, noma=context.noma)
     offsets, weights = normalized_terms(form, power_w, units.power_w, schedule)
     values = {params.secrecy_at_expansion: secrecy}
     for t in range(len(TERM_ORDER)):

@@ -64,8 +64,8 @@ def least_secure_power_w(context, positions_m, power_w, active, user, floor_bps)
     at_one_watt = np.array(power_w, dtype=float)
     at_one_watt[:, user] = 1.0
     at_one_watt *= active  # rule 1: an idle user sends nothing, so its own entry is 0 -> NaN
-    gains = gains_to_uav(s, context.layout, positions_m)
-    rates = slot_rates(s, context.layout, gains, at_one_watt, scheme=context.scheme)
+    gains = gains_to_uav(s, context.positions, positions_m)
+    rates = slot_rates(s, context.positions, gains, at_one_watt, scheme=context.scheme)
     least = closed_form_least_power_w(
         rates.sinr_at_uav[:, user],
         rates.sinr_at_eve[:, user],
@@ -102,7 +102,7 @@ def add_transmissions(context, iterate):
         trial[:, user] = np.where(np.isnan(least), 0.0, least)
         flows = slot_flows(
             s,
-            context.layout,
+            context.positions,
             positions,
             current.plan.positions_m[candidates + 1],
             trial,

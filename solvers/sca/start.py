@@ -72,7 +72,7 @@ class StartingPlan(NamedTuple):
     evaluation: Evaluation
 
 
-def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
+def check_secrecy_reachable(scenario, positions, scheme: str) -> None:
     """Raise NoFeasiblePlanError for a user that can never transmit securely nor finish locally.
 
     An upper bound of user k's secrecy rate anywhere: the UAV straight above it at Z_min (the
@@ -88,7 +88,7 @@ def check_secrecy_reachable(scenario, layout_, scheme: str) -> None:
     best_gain = ground_to_air_gain(0.0, s.min_altitude_m, s)
     all_on = np.full(s.num_users, s.max_tx_power_w)
     at_eve = rate_bps(
-        eve_worst_case_sinr(layout_.eve, all_on, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
+        eve_worst_case_sinr(positions.eve, all_on, s.jammer_power_w, s.noise_at_eve_w, noma=noma),
         s.bandwidth_hz,
         share,
     )
@@ -127,7 +127,7 @@ def starting_plan(context, serial_order=None) -> StartingPlan:
     feasible so, loitering; NoFeasiblePlanError if none is. `serial_order`: the bound's
     completion order where the caller already has it (None: the serial start computes it)."""
     s, scheme = context.scenario, context.scheme
-    check_secrecy_reachable(s, context.layout, scheme)
+    check_secrecy_reachable(s, context.positions, scheme)
     candidates = []
     # Loitering saves a quarter of the propulsion energy but moves the UAV: only where hovering
     # breaks the budget, so starts that are feasible hovering stay as they are.

@@ -68,7 +68,7 @@ class SecrecyDCForm(NamedTuple):
 TERM_ORDER = ("uav_total", "eve_interference", "uav_interference", "eve_total")
 
 
-def secrecy_dc_form(scenario, layout_, gain_to_uav, *, noma: bool) -> SecrecyDCForm:
+def secrecy_dc_form(scenario, positions, gain_to_uav, *, noma: bool) -> SecrecyDCForm:
     """The model's secrecy rate as a difference of logarithms of affine functions of the powers.
 
     Restates `model.rates.uav_sinr` (eq. (4) (SNRkS), SIC by `sic_decoded_after`) and
@@ -85,7 +85,7 @@ def secrecy_dc_form(scenario, layout_, gain_to_uav, *, noma: bool) -> SecrecyDCF
     Parameters
     ----------
     scenario : Scenario
-    layout_ : model.transition.Layout
+    positions : model.transition.Positions
         The users and the eavesdropper's worst-case channels.
     gain_to_uav : array_like
         (..., K) gains h_{k,S} at the UAV's position in each slot. [1]
@@ -95,7 +95,7 @@ def secrecy_dc_form(scenario, layout_, gain_to_uav, *, noma: bool) -> SecrecyDCF
     gain = np.asarray(gain_to_uav, dtype=float)
     shape, k = gain.shape, gain.shape[-1]
     own = np.eye(k, dtype=bool)
-    eve = layout_.eve
+    eve = positions.eve
     if noma:
         uav_interference = sic_decoded_after(gain) * gain[..., None, :]
         eve_interference = np.broadcast_to(
@@ -248,7 +248,7 @@ def secrecy_rate_position_model(context, positions_m, power_w, active, step_m: f
     probes = positions_m[None, :, :] + steps[:, None, :]
     flows = slot_flows(
         context.scenario,
-        context.layout,
+        context.positions,
         probes,
         probes,
         np.broadcast_to(power_w, (7, *power_w.shape)),
