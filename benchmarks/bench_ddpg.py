@@ -294,16 +294,22 @@ def vector_breakdown(num_envs: int, repeat: int = 200) -> tuple[float, float, fl
             collect()
             agent.update(buffer.sample(BATCH))
         layer_s.clear()
-        update, collecting = [], []
-        for _ in range(repeat):
-            start = time.perf_counter()
-            agent.update(buffer.sample(BATCH))
-            middle = time.perf_counter()
-            collect()
-            update.append(middle - start)
-            collecting.append(time.perf_counter() - middle)
+        update_ms, collect_ms = _timed_steps(agent, buffer, collect, repeat)
     layer_us = 1e6 * statistics.median(layer_s) / num_envs
-    return 1e3 * statistics.median(update), 1e3 * statistics.median(collecting), layer_us
+    return update_ms, collect_ms, layer_us
+
+
+def _timed_steps(agent, buffer, collect, repeat: int) -> tuple[float, float]:
+    """Median milliseconds of an update and of a `collect()` over `repeat` alternations."""
+    update, collecting = [], []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        agent.update(buffer.sample(BATCH))
+        middle = time.perf_counter()
+        collect()
+        update.append(middle - start)
+        collecting.append(time.perf_counter() - middle)
+    return 1e3 * statistics.median(update), 1e3 * statistics.median(collecting)
 
 
 def update_and_collect_ms(repeat: int = 300, backward: str = "manual") -> tuple[float, float]:
@@ -327,15 +333,7 @@ def update_and_collect_ms(repeat: int = 300, backward: str = "manual") -> tuple[
     for _ in range(1000):
         collect()
         agent.update(buffer.sample(BATCH))
-    update, collecting = [], []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        agent.update(buffer.sample(BATCH))
-        middle = time.perf_counter()
-        collect()
-        update.append(middle - start)
-        collecting.append(time.perf_counter() - middle)
-    return 1e3 * statistics.median(update), 1e3 * statistics.median(collecting)
+    return _timed_steps(agent, buffer, collect, repeat)
 
 
 def greedy_latency_us(repeat: int = 3000) -> float:

@@ -566,13 +566,8 @@ def run_grid(
         Made by `prepare_study_dir`; results go to its ``cells/`` folder.
     config : dict
         The study's configuration, passed to every cell.
-    workers : int
-        Worker processes (local backend) or concurrent tasks (Ray). 1 runs in this process.
-    backend : {"local", "ray"}
-    address : str, optional
-        Address of a running Ray cluster; by default Ray starts a local one.
-    progress : bool
-        Show a progress bar over the cells.
+    workers, backend, address, progress
+        As the fields of `Execution` (which the study entry points take and unpack here).
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r} is not allowed; allowed: {', '.join(BACKENDS)}")

@@ -69,6 +69,28 @@ NUM_ENVS_OPTION = click.option(
 )
 
 
+@contextlib.contextmanager
+def training_messages():
+    """A training command's refusals and failures (a run in use, a file that exists or is
+    missing, a bad setting, a diverged run, a write error) as messages, exit 1: never a
+    traceback."""
+    from drl import TrainingDivergedError
+    from drl.runs import RunInUseError
+
+    try:
+        yield
+    except (
+        ValueError,
+        TrainingDivergedError,
+        RunInUseError,
+        FileExistsError,
+        FileNotFoundError,
+    ) as error:
+        raise click.ClickException(str(error)) from None
+    except OSError as error:
+        raise click.ClickException(os_message(error)) from None
+
+
 FORCE_OPTION = click.option(
     "--force",
     is_flag=True,
@@ -780,7 +802,6 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
     import torch
 
     from drl.general import CloneConfig, clone
-    from drl.runs import RunInUseError
     from studies.dataset import load_dataset
 
     torch.set_num_threads(threads)
@@ -793,13 +814,9 @@ def general_train(dataset_dir, out_dir, epochs, validation_layouts, lr, seed, re
         config = dataclasses.replace(config, validation_layouts=validation_layouts)
     if lr is not None:
         config = dataclasses.replace(config, lr=lr)
-    try:
+    with training_messages():
         data = load_dataset(dataset_dir)
         clone(data, config, out_dir, resume=resume, overwrite=force)
-    except (FileExistsError, FileNotFoundError, ValueError, RunInUseError) as error:
-        raise click.ClickException(str(error)) from None
-    except OSError as error:
-        raise click.ClickException(os_message(error)) from None
     click.echo(f"cloned {data.layouts} layouts ({len(data.actions)} slots) into {out_dir}")
 
 
@@ -859,9 +876,8 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, force
     fresh random layouts, keeping the checkpoint cheapest on the validation layouts."""
     import torch
 
-    from drl import TrainingDivergedError, train
+    from drl import train
     from drl.general import fine_tuning_config
-    from drl.runs import RunInUseError
 
     if device == "cuda" and not torch.cuda.is_available():
         raise click.ClickException("--device cuda: no CUDA device is available here")
@@ -872,7 +888,7 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, force
     changes = {"seed": seed, "device": device, "num_envs": num_envs}
     if episodes is not None:
         changes["episodes"] = episodes
-    try:
+    with training_messages():
         scenario = None
         if policy_path is not None:
             from drl import load_agent
@@ -882,16 +898,6 @@ def general_finetune(policy_path, scheme, out_dir, episodes, seed, resume, force
         config = fine_tuning_config(policy_path, **changes)
         run = train(scenario, scheme, config, out_dir, resume=resume, overwrite=force,
                     tensorboard=tensorboard_dir)  # fmt: skip
-    except (
-        FileExistsError,
-        FileNotFoundError,
-        ValueError,
-        TrainingDivergedError,
-        RunInUseError,
-    ) as error:
-        raise click.ClickException(str(error)) from None
-    except OSError as error:
-        raise click.ClickException(os_message(error)) from None
     click.echo(f"{run.episodes} episodes ({run.steps} steps) in {out_dir}")
 
 
@@ -1004,13 +1010,11 @@ def train_command(
 
     from drl import (
         DDPGConfig,
-        TrainingDivergedError,
         greedy_plan,
         load_agent,
         run_settings,
         train,
     )
-    from drl.runs import RunInUseError
 
     if resume and force:
         raise click.UsageError("--resume and --force exclude each other: continue the run, or "
@@ -1029,7 +1033,7 @@ def train_command(
         name: context.get_parameter_source(name) != click.core.ParameterSource.DEFAULT
         for name in ("scheme", "seed", "shield", "num_envs")
     }
-    try:
+    with training_messages():
         if resume:
             run_scenario, run_scheme, config = run_settings(out)
             resolved = run_scenario if scenario_file is None else read_scenario(scenario_file)
@@ -1062,16 +1066,6 @@ def train_command(
             config = DDPGConfig(**changes)
         run = train(resolved, scheme, config, out, resume=resume, overwrite=force,
                     tensorboard=tensorboard_dir)  # fmt: skip
-    except (
-        TrainingDivergedError,
-        RunInUseError,
-        FileExistsError,
-        FileNotFoundError,
-        ValueError,
-    ) as error:
-        raise click.ClickException(str(error)) from None
-    except OSError as error:
-        raise click.ClickException(os_message(error)) from None
     click.echo(
         f"trained {run.episodes} episodes ({run.steps} steps) in {out}: "
         f"{run.checkpoint_path.name}, {run.policy_path.name}, {run.log_path.name}"
