@@ -71,22 +71,17 @@ def position_chunks(scenario: Scenario, rng: np.random.Generator, samples: int, 
     draw per uniform number). A generator that cannot skip ahead draws the radii in one piece.
     """
     centre, radius = scenario.eve_disk.centre_xy_m, scenario.eve_disk.radius_m
-    angles = copy.deepcopy(rng)
+    radii, angles = rng, copy.deepcopy(rng)
     try:
         angles.bit_generator.advance(samples)
-        radii = rng
-    except AttributeError:  # no skip-ahead: draw everything, as before
-        radii = None
-    if radii is None:
-        r = radius * np.sqrt(rng.uniform(size=samples))
-        angle = rng.uniform(0.0, 2.0 * np.pi, size=samples)
+    except AttributeError:  # no skip-ahead: every radius, then every angle, from one stream
+        angles, chunk = rng, max(samples, 1)
+    for start in range(0, samples, chunk):
+        size = min(chunk, samples - start)
+        r = radius * np.sqrt(radii.uniform(size=size))
+        angle = angles.uniform(0.0, 2.0 * np.pi, size=size)
         yield centre + np.stack([r * np.cos(angle), r * np.sin(angle)], axis=-1)
-    else:
-        for start in range(0, samples, chunk):
-            size = min(chunk, samples - start)
-            r = radius * np.sqrt(radii.uniform(size=size))
-            angle = angles.uniform(0.0, 2.0 * np.pi, size=size)
-            yield centre + np.stack([r * np.cos(angle), r * np.sin(angle)], axis=-1)
+    if angles is not rng:
         rng.bit_generator.state = angles.bit_generator.state  # as if drawn in one piece
     yield _fixed_points(scenario)
 
