@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from model.scenario import Scenario
-from studies.grid import Cell, prepare_study_dir, run_grid
+from studies.grid import Cell, Execution, prepare_study_dir, run_grid
 from studies.methods import method_names, run_cell
 from studies.presets import method_settings
 
@@ -27,7 +27,7 @@ TIMING_COLUMNS = ["solve_time_s", "decision_time_us"]
 def timed_grid(study_dir: Path, cells, config, workers: int) -> tuple[float, pd.DataFrame]:
     prepare_study_dir(study_dir, Scenario(), config)
     start = time.perf_counter()
-    rows = run_grid(cells, run_cell, study_dir, config, workers=workers, progress=False)
+    rows = run_grid(cells, run_cell, study_dir, config, Execution(workers=workers, progress=False))
     return time.perf_counter() - start, pd.DataFrame(rows)
 
 

@@ -37,6 +37,7 @@ _EXPORTS = {
         "ENV_ID",
         "SILENCE_THRESHOLD",
         "ActionSlices",
+        "EnvConfig",
         "ObservationSlices",
         "UavMecEnv",
         "action_size",

@@ -17,7 +17,14 @@ import torch
 from torch.nn.functional import mse_loss
 
 from drl.buffer import ReplayBatch
-from drl.env import DEFAULT_MAX_SLOTS, OBSERVATIONS, POWER_ACTIONS, SHIELDS, SILENCE_THRESHOLD
+from drl.env import (
+    DEFAULT_MAX_SLOTS,
+    OBSERVATIONS,
+    POWER_ACTIONS,
+    SHIELDS,
+    SILENCE_THRESHOLD,
+    EnvConfig,
+)
 from drl.networks import (
     ACTORS,
     BACKWARDS,
@@ -38,7 +45,12 @@ REPLAY_ACTIONS = ("proposed", "executed")
 # --- configuration ----------------------------------------------------------------------------
 @dataclass(frozen=True, kw_only=True)
 class DDPGConfig:
-    """Everything a training run is set up with; the defaults are Table IV where it has them."""
+    """Everything a training run is set up with; the defaults are Table IV where it has them.
+
+    The environment's settings among them (`max_slots`, `random_layout`, `silence_threshold`,
+    `shield`, `intervention_penalty`, `reward_shaping`, `power_action`, `observation`) reach its
+    environments as one `drl.env.EnvConfig` (`env_config`), checked there.
+    """
 
     episodes: int = 1000
     """Total training episodes M_ep (Table IV)."""
@@ -190,6 +202,27 @@ class DDPGConfig:
         if self.backward not in BACKWARDS:
             raise ValueError(f"DDPGConfig.backward = {self.backward!r}; allowed: {BACKWARDS}")
         object.__setattr__(self, "hidden_sizes", tuple(int(n) for n in self.hidden_sizes))
+
+    def env_config(self, random_layout: bool | None = None) -> EnvConfig:
+        """The settings of the environments this run trains in (`random_layout` None: the run's
+        own) or rolls its greedy policy out in (False: the scenario's layout, or one given at
+        reset). A general policy's random layouts are drawn from
+        `drl.general.FINE_TUNING_LAYOUT_SEEDS`; the shaping's discount is `gamma`."""
+        from drl.general import FINE_TUNING_LAYOUT_SEEDS
+
+        random_layout = self.random_layout if random_layout is None else random_layout
+        general = random_layout and self.observation == "general"
+        return EnvConfig(
+            random_layout=random_layout,
+            layout_seeds=FINE_TUNING_LAYOUT_SEEDS if general else None,
+            max_slots=self.max_slots,
+            silence_threshold=self.silence_threshold,
+            power_action=self.power_action,
+            shield=self.shield,
+            intervention_penalty=self.intervention_penalty,
+            shaping_discount=self.gamma if self.reward_shaping else None,
+            observation=self.observation,
+        )
 
     def to_dict(self) -> dict:
         """Plain values for JSON and checkpoints."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import types
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -45,6 +46,7 @@ __all__ = [
     "SHIELDS",
     "SILENCE_THRESHOLD",
     "ActionSlices",
+    "EnvConfig",
     "GeneralObservationSlices",
     "ObservationSlices",
     "UavMecEnv",
@@ -253,6 +255,98 @@ def slot_reward(reward_offload, cost, tail_cost, penalty_intervention, shaping):
     return reward_offload - cost - tail_cost - penalty_intervention + shaping
 
 
+@dataclass(frozen=True, kw_only=True)
+class EnvConfig:
+    """How a `UavMecEnv` is set up beside its scenario and scheme; every field is checked here.
+
+    A training run builds its environments' config from its `drl.ddpg.DDPGConfig`
+    (`DDPGConfig.env_config`).
+    """
+
+    random_layout: bool = False
+    """Draw the users anew at every reset (`model.scenario.random_users`, from the environment's
+    seeded generator) instead of flying the scenario's layout."""
+    layout_seeds: range | None = None
+    """With `random_layout`, draw a layout seed from this range at every reset (from the
+    environment's generator) and fly `model.scenario.with_random_users`'s layout of that seed, so
+    that the layouts an agent trains on are named by seeds a study can keep out
+    (`drl.general.TRAINING_LAYOUT_SEEDS`); the episode's seed is `UavMecEnv.layout_seed`."""
+    max_slots: int = DEFAULT_MAX_SLOTS
+    """The time limit of an episode, in slots (see `DEFAULT_MAX_SLOTS`)."""
+    silence_threshold: float = SILENCE_THRESHOLD
+    """Power actions below it are silence (see `SILENCE_THRESHOLD`)."""
+    power_action: str = "paper"
+    """How a power action above the threshold t scales (`POWER_ACTIONS`; see `UavMecEnv`'s
+    action table): "paper", a P_max, or "shifted", (a - t) / (1 - t) P_max."""
+    shield: str = "safe"
+    """"safe": the safety layer of `solvers.safety` between the scaled action and the model, and
+    a mission that ends with a local tail where the next slot would overspend the UAV's energy or
+    the time limit comes with data left; every exported plan is then feasible, the reward is
+    r_off - U_c minus the tail's cost at the end (no kappa or zeta terms: nothing they punish can
+    happen), an episode always terminates, and `info` adds `shield_raised`, `shield_silenced`,
+    `shield_moved`, `tail_slots`, `tail_cost`, `uav_serving`, `executed_action`,
+    `penalty_intervention` and `shaping`. "none": the paper's environment, unshielded."""
+    intervention_penalty: float = 0.0
+    """With the layer, reward charged per change it makes (users raised or silenced, a step
+    moved)."""
+    shaping_discount: float | None = None
+    """With the layer, add the potential-based shaping gamma Phi(s') - Phi(s), Phi = -(the cost
+    of finishing locally, `solvers.safety.local_tail_cost`), with this gamma; None: no shaping."""
+    observation: str = "paper"
+    """The paper's observation ("paper") or the layout-aware one ("general"; `OBSERVATIONS`)."""
+
+    def __post_init__(self) -> None:
+        if self.shield not in SHIELDS:
+            raise ValueError(f"EnvConfig.shield = {self.shield!r}; allowed: {', '.join(SHIELDS)}")
+        if not (math.isfinite(self.intervention_penalty) and self.intervention_penalty >= 0.0):
+            raise ValueError(
+                f"EnvConfig.intervention_penalty = {self.intervention_penalty!r}; allowed: a "
+                "number >= 0"
+            )
+        discount = self.shaping_discount
+        if discount is not None and not 0.0 < discount <= 1.0:
+            raise ValueError(f"EnvConfig.shaping_discount = {discount!r}; allowed: None or (0, 1]")
+        if discount is not None and self.shield != "safe":
+            raise ValueError(
+                "EnvConfig.shaping_discount: the shaping's potential needs shield='safe'"
+            )
+        if not (isinstance(self.max_slots, numbers.Integral) and self.max_slots >= 1):
+            raise ValueError(f"EnvConfig.max_slots = {self.max_slots!r}; allowed: an integer >= 1")
+        if not 0.0 <= self.silence_threshold < 1.0:
+            raise ValueError(
+                f"EnvConfig.silence_threshold = {self.silence_threshold!r}; allowed: [0, 1)"
+            )
+        if self.power_action not in POWER_ACTIONS:
+            raise ValueError(
+                f"EnvConfig.power_action = {self.power_action!r}; allowed: "
+                f"{', '.join(POWER_ACTIONS)}"
+            )
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(
+                f"EnvConfig.observation = {self.observation!r}; allowed: {', '.join(OBSERVATIONS)}"
+            )
+        seeds = self.layout_seeds
+        if seeds is not None and not (isinstance(seeds, range) and seeds):
+            raise ValueError(
+                f"EnvConfig.layout_seeds = {seeds!r}; allowed: None or a non-empty range"
+            )
+        object.__setattr__(self, "max_slots", int(self.max_slots))
+        object.__setattr__(self, "random_layout", bool(self.random_layout))
+        object.__setattr__(self, "silence_threshold", float(self.silence_threshold))
+        object.__setattr__(self, "intervention_penalty", float(self.intervention_penalty))
+
+    def replaced(self, **settings: Any) -> EnvConfig:
+        """This config with the fields in `settings` changed (an unknown name is an error)."""
+        known = {field.name for field in dataclasses.fields(self)}
+        unknown = sorted(set(settings) - known)
+        if unknown:
+            raise TypeError(
+                f"unknown EnvConfig field(s): {', '.join(unknown)}; allowed: "
+                f"{', '.join(sorted(known))}"
+            )
+        return dataclasses.replace(self, **settings)
+
+
 class UavMecEnv(gym.Env):
     """The UAV-MEC system of the paper as an MDP: one step is one slot of length delta_t.
 
@@ -337,38 +431,12 @@ class UavMecEnv(gym.Env):
         The system; the paper's by default.
     scheme : {"noma", "tdma"}
         NOMA at the UAV, or the TDMA benchmark of Section IV.
-    random_layout : bool
-        Draw the users anew at every reset (`model.scenario.random_users`, from the environment's
-        seeded generator) instead of using the scenario's layout.
-    layout_seeds : range, optional
-        With `random_layout`, draw a layout seed from this range at every reset (from the
-        environment's generator) and fly `model.scenario.with_random_users`'s layout of that
-        seed, so that the layouts an agent trains on are named by seeds a study can keep out
-        (`drl.general.TRAINING_LAYOUT_SEEDS`); the episode's seed is `layout_seed`.
-    max_slots : int
-        The time limit of an episode (see `DEFAULT_MAX_SLOTS`).
-    silence_threshold : float
-        Power actions below it are silence (see `SILENCE_THRESHOLD`).
-    power_action : {"paper", "shifted"}
-        How a power action above the threshold scales (see the action table): a P_max (the
-        paper's), or (a - t) / (1 - t) P_max.
-    shield : {"safe", "none"}
-        "safe" (the default): the safety layer of `solvers.safety` between the scaled action and
-        the model, and a mission that ends with a local tail where the next slot would overspend
-        the UAV's energy or the time limit comes with data left; every exported plan is then
-        feasible, the reward is r_off - U_c minus the tail's cost at the end (no kappa or zeta
-        terms: nothing they punish can happen), an episode always terminates, and `info` adds
-        `shield_raised`, `shield_silenced`, `shield_moved`, `tail_slots`, `tail_cost`,
-        `uav_serving`, `executed_action`, `penalty_intervention` and `shaping`. "none": the
-        paper's environment as described above, unchanged.
-    intervention_penalty : float
-        With the layer, reward charged per change it makes (users raised or silenced, a step
-        moved); 0 by default.
-    shaping_discount : float, optional
-        With the layer, add the potential-based shaping gamma Phi(s') - Phi(s), Phi = -(the cost
-        of finishing locally, `solvers.safety.local_tail_cost`), with this gamma; off by default.
-    observation : {"paper", "general"}
-        The paper's observation (the default) or the layout-aware one of `OBSERVATIONS`.
+    config : EnvConfig, optional
+        Its settings (time limit, silence threshold, power scaling, safety layer, reward
+        shaping, observation, random layouts); `EnvConfig()`'s defaults when left out.
+    **settings
+        Fields of `EnvConfig` that replace the config's (``UavMecEnv(max_slots=10)``, or through
+        ``gymnasium.make(ENV_ID, max_slots=10)``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -377,56 +445,26 @@ class UavMecEnv(gym.Env):
         self,
         scenario: Scenario | None = None,
         scheme: str = "noma",
+        config: EnvConfig | None = None,
         *,
-        random_layout: bool = False,
-        layout_seeds: range | None = None,
-        max_slots: int = DEFAULT_MAX_SLOTS,
-        silence_threshold: float = SILENCE_THRESHOLD,
-        power_action: str = "paper",
-        shield: str = "safe",
-        intervention_penalty: float = 0.0,
-        shaping_discount: float | None = None,
-        observation: str = "paper",
         render_mode: str | None = None,
+        **settings: Any,
     ) -> None:
-        if shield not in SHIELDS:
-            raise ValueError(f"shield = {shield!r}; allowed: {', '.join(SHIELDS)}")
-        if not (math.isfinite(intervention_penalty) and intervention_penalty >= 0.0):
-            raise ValueError(
-                f"intervention_penalty = {intervention_penalty!r}; allowed: a number >= 0"
-            )
-        if shaping_discount is not None and not 0.0 < shaping_discount <= 1.0:
-            raise ValueError(f"shaping_discount = {shaping_discount!r}; allowed: None or (0, 1]")
-        if shaping_discount is not None and shield != "safe":
-            raise ValueError("shaping_discount: the shaping's potential needs shield='safe'")
         if render_mode is not None:
             raise ValueError(f"render_mode = {render_mode!r}: this environment does not render")
-        if max_slots < 1:
-            raise ValueError(f"max_slots = {max_slots!r}; allowed: an integer >= 1")
-        if not 0.0 <= silence_threshold < 1.0:
-            raise ValueError(f"silence_threshold = {silence_threshold!r}; allowed: [0, 1)")
-        if power_action not in POWER_ACTIONS:
-            raise ValueError(
-                f"power_action = {power_action!r}; allowed: {', '.join(POWER_ACTIONS)}"
-            )
+        self.config = EnvConfig() if config is None else config
+        if not isinstance(self.config, EnvConfig):
+            raise TypeError(f"config = {config!r}; allowed: an EnvConfig or None")
+        if settings:
+            self.config = self.config.replaced(**settings)
         self.scenario = Scenario() if scenario is None else scenario
         self.scheme = check_scheme(scheme)
-        self.random_layout = bool(random_layout)
-        if layout_seeds is not None and not (isinstance(layout_seeds, range) and layout_seeds):
-            raise ValueError(f"layout_seeds = {layout_seeds!r}; allowed: None or a non-empty range")
-        self.layout_seeds = layout_seeds
         self.layout_seed: int | None = None
-        self.max_slots = int(max_slots)
-        self.silence_threshold = float(silence_threshold)
-        self.power_action = power_action
-        self.shield = shield
-        self.intervention_penalty = float(intervention_penalty)
-        self.shaping_discount = shaping_discount
         self.render_mode = render_mode
 
         s = self.scenario
         k = s.num_users
-        self.observation = observation
+        observation = self.config.observation
         self.observation_slices = observation_slices(k, observation)
         self.action_slices = ActionSlices.of(k)
         low = -1.0 if observation == "general" else 0.0
@@ -464,11 +502,11 @@ class UavMecEnv(gym.Env):
         super().reset(seed=seed)
         users = None if options is None else options.get("users_xy_m")
         self.layout_seed = None
-        if users is None and self.random_layout and self.layout_seeds is not None:
-            index = int(self.np_random.integers(len(self.layout_seeds)))
-            self.layout_seed = self.layout_seeds[index]
+        if users is None and self.config.random_layout and self.config.layout_seeds is not None:
+            index = int(self.np_random.integers(len(self.config.layout_seeds)))
+            self.layout_seed = self.config.layout_seeds[index]
             users = random_users(self.scenario, np.random.default_rng(self.layout_seed))
-        elif users is None and self.random_layout:
+        elif users is None and self.config.random_layout:
             users = random_users(self.scenario, self.np_random)
         if users is None:
             self.episode_scenario = self.scenario
@@ -497,7 +535,7 @@ class UavMecEnv(gym.Env):
             a, state.position_m
         )
         clipped_altitude, clipped_area = bool(clipped_altitude), bool(clipped_area)
-        if self.shield == "safe":
+        if self.config.shield == "safe":
             return self._shielded_step(
                 a, next_position, tx_power_w, cpu_hz, clipped_altitude, clipped_area
             )
@@ -513,7 +551,7 @@ class UavMecEnv(gym.Env):
         all_done = not outcome.state.remaining_bits.any()
         energy_spent = bool(outcome.state.uav_energy_left_j <= 0.0)
         terminated = all_done or energy_spent
-        truncated = not terminated and self._slot >= self.max_slots
+        truncated = not terminated and self._slot >= self.config.max_slots
 
         flags = _violation_flags(violations, outcome.uav_energy_overrun_j)
         reward_offload = s.offload_reward_per_bit * float(np.add.reduce(flows.offloaded_bits))
@@ -570,7 +608,9 @@ class UavMecEnv(gym.Env):
         self._slot += 1
         data_left = bool(self._state.remaining_bits.any())
         mission_over = data_left and (
-            overspends or self._state.uav_energy_left_j <= 0.0 or self._slot >= self.max_slots
+            overspends
+            or self._state.uav_energy_left_j <= 0.0
+            or self._slot >= self.config.max_slots
         )
         tail_cost, tail_slots = 0.0, 0
         if mission_over:
@@ -581,16 +621,16 @@ class UavMecEnv(gym.Env):
         terminated = not data_left or mission_over
 
         interventions = int(decision.raised.sum() + decision.silenced.sum() + decision.moved)
-        penalty_intervention = self.intervention_penalty * interventions
+        penalty_intervention = self.config.intervention_penalty * interventions
         shaping = 0.0
-        if self.shaping_discount is not None:
+        if self.config.shaping_discount is not None:
             # Potential-based shaping (Ng, Harada and Russell 1999), gamma Phi(s') - Phi(s) with
             # Phi(s) = -(the cost of finishing locally from s) and Phi = 0 once done: it credits
             # each slot with the local cost it saves, where otherwise the tail's cost would fall
             # in one sum at the mission's end; it leaves the optimal policy unchanged.
             before = float(local_tail_cost(s, state.remaining_bits))
             after = 0.0 if terminated else float(local_tail_cost(s, self._state.remaining_bits))
-            shaping = shaping_reward(before, after, self.shaping_discount)
+            shaping = shaping_reward(before, after, self.config.shaping_discount)
         reward = slot_reward(reward_offload, cost, tail_cost, penalty_intervention, shaping)
         info = {
             "slot": self._slot - 1,
@@ -663,8 +703,8 @@ class UavMecEnv(gym.Env):
 
     def _power_of(self, power_action: np.ndarray) -> np.ndarray:
         """p_k(n) of power actions in [0, 1]: the action table's scaling. [W]"""
-        t = self.silence_threshold
-        if self.power_action == "shifted":
+        t = self.config.silence_threshold
+        if self.config.power_action == "shifted":
             share = (power_action - t) * (1.0 / (1.0 - t))
             return np.where(power_action < t, 0.0, share * self._power_scale)
         return np.where(power_action < t, 0.0, power_action * self._power_scale)
@@ -683,8 +723,8 @@ class UavMecEnv(gym.Env):
             executed[slices.motion] = np.array([speed, polar, azimuth]) / self._motion_scale
         # Rounded up to float32: a power raised to exactly the least secure one stays secure.
         share = decision.tx_power_w / self._power_scale
-        if self.power_action == "shifted":
-            t = self.silence_threshold
+        if self.config.power_action == "shifted":
+            t = self.config.silence_threshold
             share = np.where(decision.tx_power_w > 0.0, t + (1.0 - t) * share, 0.0)
         power = share.astype(np.float32)
         short = self._power_of(power.astype(float)) < decision.tx_power_w
@@ -737,7 +777,7 @@ class UavMecEnv(gym.Env):
         observation[..., slices.secrecy] = np.asarray(secrecy_rate_bps) / self._secrecy_scale
         observation[..., slices.remaining] = state.remaining_bits / s.task_bits
         energy = np.asarray(state.uav_energy_left_j)[..., None] / s.uav_energy_budget_j
-        if self.observation == "general":
+        if self.config.observation == "general":
             xy = position[..., :2]
             area = self._position_scale[:2]
             users = (users_xy_m - xy[..., None, :]) / area
@@ -746,7 +786,7 @@ class UavMecEnv(gym.Env):
             observation[..., slices.eavesdropper][..., :2] = (s.eve_centre - xy) / area
             observation[..., slices.eavesdropper][..., 2] = s.eve_radius_m / area[0]
             observation[..., slices.jammer] = (s.jammer_xy - xy) / area
-            left = (self.max_slots - np.asarray(slot)) / self.max_slots
+            left = (self.config.max_slots - np.asarray(slot)) / self.config.max_slots
             observation[..., slices.time_left] = left[..., None]
             observation[..., slices.energy] = energy
             return np.clip(observation, -1.0, 1.0, out=observation)

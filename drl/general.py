@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drl.env import UavMecEnv
+from drl.env import EnvConfig, UavMecEnv
 from model.atomic import json_text
 from model.evaluate import Evaluation
 from model.plan import Plan
@@ -70,14 +70,9 @@ def check_training_seed(seed: int) -> int:
 
 def general_environment(scenario: Scenario, scheme: str, **settings) -> UavMecEnv:
     """The general policy's environment: the safety layer, the general observation and its
-    silence threshold (`settings` may change any of `UavMecEnv`'s keywords)."""
-    options = {
-        "shield": "safe",
-        "observation": "general",
-        "power_action": GENERAL_POWER_ACTION,
-        **settings,
-    }
-    return UavMecEnv(scenario, scheme, **options)
+    power scaling (`settings` may change any field of `drl.env.EnvConfig`)."""
+    config = EnvConfig(shield="safe", observation="general", power_action=GENERAL_POWER_ACTION)
+    return UavMecEnv(scenario, scheme, config, **settings)
 
 
 @dataclass(frozen=True, eq=False)

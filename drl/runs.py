@@ -255,29 +255,10 @@ class TrainingRun:
 
 
 def environment_of(config, scenario: Scenario, scheme: str, *, random_layout=False) -> UavMecEnv:
-    """The environment a run with `config` trains and rolls out in (its time limit, silence
-    threshold and safety layer); greedy rollouts fly the scenario's or a given layout. A
-    general policy's random layouts are drawn from `drl.general.FINE_TUNING_LAYOUT_SEEDS`."""
-    return UavMecEnv(
-        scenario, scheme, shield=config.shield, **_environment_options(config, random_layout)
-    )
-
-
-def _environment_options(config, random_layout: bool) -> dict:
-    """The keywords `UavMecEnv` and `UavMecVectorEnv` share, from a run's config."""
-    from drl.general import FINE_TUNING_LAYOUT_SEEDS
-
-    general = random_layout and config.observation == "general"
-    return {
-        "random_layout": random_layout,
-        "layout_seeds": FINE_TUNING_LAYOUT_SEEDS if general else None,
-        "max_slots": config.max_slots,
-        "silence_threshold": config.silence_threshold,
-        "power_action": config.power_action,
-        "intervention_penalty": config.intervention_penalty,
-        "shaping_discount": config.gamma if config.reward_shaping else None,
-        "observation": config.observation,
-    }
+    """The environment a run with `config` rolls out in (`random_layout` False: its greedy
+    rollouts fly the scenario's or a given layout) or trains in (True, or None: the run's
+    own); its settings are `DDPGConfig.env_config`'s."""
+    return UavMecEnv(scenario, scheme, config.env_config(random_layout))
 
 
 def run_settings(out_dir) -> tuple[Scenario, str, DDPGConfig]:
@@ -797,8 +778,7 @@ def _set_up(scenario, scheme, config, out: Path, resume: bool) -> _Run:
     replay sampling and the environment. A disk without room for its checkpoints is refused."""
     k = scenario.num_users
     vectorised = config.num_envs > 1
-    env = None if vectorised else environment_of(config, scenario, scheme,
-                                                  random_layout=config.random_layout)  # fmt: skip
+    env = None if vectorised else environment_of(config, scenario, scheme, random_layout=None)
     torch.manual_seed(config.seed)
     noise_seed, replay_seed, env_seed = np.random.SeedSequence(config.seed).spawn(3)
     noise_rng = np.random.default_rng(noise_seed)
@@ -1086,8 +1066,8 @@ def vector_environment_of(config, scenario: Scenario, scheme: str) -> UavMecVect
         config.num_envs,
         scenario,
         scheme,
+        config.env_config(),
         executed_action=config.replay_action == "executed",
-        **_environment_options(config, config.random_layout),
     )
 
 

@@ -33,7 +33,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from drl.env import UavMecEnv, broken_constraints, shaping_reward, slot_reward
+from drl.env import EnvConfig, UavMecEnv, broken_constraints, shaping_reward, slot_reward
 from model.constraints import SlotViolations
 from model.evaluate import Rollout, summarize
 from model.plan import Plan
@@ -57,10 +57,11 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
     executed_action : bool
         Put the action the layer played (``info["executed_action"]``, (N, 3 + 2K)) in every
         step's info; off by default, since it costs one inverse of the scaling per environment.
+    config : EnvConfig, optional
+        Every environment's settings (`UavMecEnv`'s); its `shield` must be "safe", the layer's
+        batch being what this class steps.
     **settings
-        `UavMecEnv`'s keyword arguments (`random_layout`, `layout_seeds`, `max_slots`,
-        `silence_threshold`, `power_action`, `intervention_penalty`, `shaping_discount`,
-        `observation`); `shield` must be "safe", the layer's batch being what this class steps.
+        Fields of `EnvConfig` that replace the config's, as for `UavMecEnv`.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"autoreset_mode": AutoresetMode.SAME_STEP}
@@ -70,19 +71,21 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         num_envs: int,
         scenario: Scenario | None = None,
         scheme: str = "noma",
+        config: EnvConfig | None = None,
         *,
         executed_action: bool = False,
         **settings: Any,
     ) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}; allowed: an integer >= 1")
-        if settings.get("shield", "safe") != "safe":
+        self.envs = [UavMecEnv(scenario, scheme, config, **settings) for _ in range(num_envs)]
+        first = self.envs[0]
+        if first.config.shield != "safe":
             raise ValueError(
-                f"shield = {settings['shield']!r}; allowed for a vectorised environment: "
+                f"shield = {first.config.shield!r}; allowed for a vectorised environment: "
                 "'safe' (its batch is the safety layer's)"
             )
-        self.envs = [UavMecEnv(scenario, scheme, **settings) for _ in range(num_envs)]
-        first = self.envs[0]
+        self.config = first.config
         self.num_envs = num_envs
         self.scenario = first.scenario
         self.scheme = first.scheme
@@ -94,7 +97,7 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         self._state: SlotState | None = None
         self._slot = np.zeros(num_envs, dtype=np.int64)
         self._positions = None
-        self._ring = _SlotRing(first.max_slots)
+        self._ring = _SlotRing(first.config.max_slots)
         self._start = np.zeros(num_envs, dtype=np.int64)  # the vector step each episode began
         self._first_state: SlotState | None = None  # every episode's q_S(0), L_k(0), E_S(0)
 
@@ -126,7 +129,7 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         )
         self._first_state = SlotState(*(part.copy() for part in self._state))
         self._slot[:] = 0
-        self._ring = _SlotRing(self.envs[0].max_slots)
+        self._ring = _SlotRing(self.config.max_slots)
         self._start[:] = 0
         return self._observe(np.zeros((self.num_envs, self.scenario.num_users))), {}
 
@@ -167,7 +170,7 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
         self._slot += 1
         data_left = remaining.any(axis=-1)
         mission_over = data_left & (
-            ~served | (energy_left <= 0.0) | (self._slot >= first.max_slots)
+            ~served | (energy_left <= 0.0) | (self._slot >= first.config.max_slots)
         )
         tail_cost = np.zeros(self.num_envs)
         tail_slots = np.zeros(self.num_envs, dtype=np.int64)
@@ -185,12 +188,12 @@ class UavMecVectorEnv(gym.vector.VectorEnv):
             np.add.reduce(decision.raised, axis=-1) + np.add.reduce(decision.silenced, axis=-1)
             + decision.moved
         )  # fmt: skip
-        penalty_intervention = first.intervention_penalty * interventions
+        penalty_intervention = self.config.intervention_penalty * interventions
         shaping = np.zeros(self.num_envs)
-        if first.shaping_discount is not None:  # as in `UavMecEnv`: gamma Phi(s') - Phi(s)
+        if self.config.shaping_discount is not None:  # as in `UavMecEnv`: gamma Phi(s') - Phi(s)
             before = local_tail_cost(s, state.remaining_bits)
             after = np.where(terminated, 0.0, local_tail_cost(s, remaining))
-            shaping = shaping_reward(before, after, first.shaping_discount)
+            shaping = shaping_reward(before, after, self.config.shaping_discount)
         reward = slot_reward(reward_offload, cost, tail_cost, penalty_intervention, shaping)
 
         info = {

@@ -519,23 +519,43 @@ def _one_thread_environment() -> Iterator[None]:
 @dataclass(frozen=True)
 class Execution:
     """How a study runs its cells: the settings every study entry point takes (the CLI builds
-    one from ``--workers``, ``--backend`` and ``--address``), passed on to `run_grid`.
+    one from ``--workers``, ``--backend`` and ``--address``), passed on as it is to `run_grid`.
 
     Attributes
     ----------
     workers : int
-        Worker processes (local backend) or concurrent tasks (Ray). 1 runs in this process.
+        Worker processes (local backend) or concurrent tasks (Ray): an integer >= 1. 1 runs in
+        this process.
     backend : {"local", "ray"}
+        One of `BACKENDS`.
     address : str, optional
         Address of a running Ray cluster; by default Ray starts a local one.
     progress : bool
         Show a progress bar over the cells.
+
+    Raises
+    ------
+    ValueError
+        When made with a backend not in `BACKENDS` or a worker count that is not an integer >= 1,
+        naming the field, its value and what is allowed.
     """
 
     workers: int = 1
     backend: str = "local"
     address: str | None = None
     progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(
+                f"Execution.backend = {self.backend!r} is not allowed; "
+                f"allowed: {', '.join(BACKENDS)}"
+            )
+        workers = self.workers
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(
+                f"Execution.workers = {workers!r} is not allowed; allowed: an integer >= 1"
+            )
 
 
 # One worker, here, with a progress bar: what a study runs with unless told otherwise.
@@ -547,11 +567,8 @@ def run_grid(
     cell_function: CellFunction,
     study_dir,
     config: dict,
+    execution: Execution = DEFAULT_EXECUTION,
     *,
-    workers: int = 1,
-    backend: str = "local",
-    address: str | None = None,
-    progress: bool = True,
     description: str = "cells",
 ) -> list[dict]:
     """Run every unfinished cell and return all rows, in the order of `cells`.
@@ -566,24 +583,29 @@ def run_grid(
         Made by `prepare_study_dir`; results go to its ``cells/`` folder.
     config : dict
         The study's configuration, passed to every cell.
-    workers, backend, address, progress
-        As the fields of `Execution` (which the study entry points take and unpack here).
+    execution : Execution, optional
+        Workers, backend, Ray address and progress bar (checked when the record is made);
+        by default `DEFAULT_EXECUTION`: one worker, here, with a progress bar.
+    description : str, optional
+        The progress bar's label.
+
+    Raises
+    ------
+    TypeError
+        When `execution` is not an `Execution` (a worker count or a dict in its place, say).
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend = {backend!r} is not allowed; allowed: {', '.join(BACKENDS)}")
-    if workers < 1:
-        raise ValueError(f"workers = {workers!r} is not allowed; allowed: an integer >= 1")
+    if not isinstance(execution, Execution):
+        raise TypeError(
+            f"run_grid's execution = {execution!r} is not allowed; allowed: a "
+            "studies.grid.Execution, e.g. Execution(workers=2, progress=False)"
+        )
     study = Path(study_dir)
     cells = list(dict.fromkeys(cells))
     with study_lock(study):
-        return _run_grid(
-            cells, cell_function, study, config, workers, backend, address, progress, description
-        )
+        return _run_grid(cells, cell_function, study, config, execution, description)
 
 
-def _run_grid(
-    cells, cell_function, study, config, workers, backend, address, progress, description
-):
+def _run_grid(cells, cell_function, study, config, execution, description):
     scenario_toml = (study / "scenario.toml").read_text()
     todo = []
     for cell in cells:
@@ -600,14 +622,12 @@ def _run_grid(
         initial=len(cells) - len(todo),
         desc=description,
         unit="cell",
-        disable=not progress,
+        disable=not execution.progress,
     )
     with bar:
         if todo and len(cells) > len(todo):
             bar.write(f"resuming: {len(cells) - len(todo)} of {len(cells)} cells already done")
-        for cell, result in _execute(
-            todo, cell_function, config, scenario_toml, workers, backend, address
-        ):
+        for cell, result in _execute(todo, cell_function, config, scenario_toml, execution):
             _store(study, cell, result)
             bar.update()
     return [load_row(study, cell) for cell in cells]
@@ -622,7 +642,7 @@ def run_study(
     execution: Execution = DEFAULT_EXECUTION,
     description: str = "cells",
 ) -> tuple[Path, list[dict]]:
-    """`prepare_study_dir`, then `run_grid` with `execution`'s settings, both under the
+    """`prepare_study_dir`, then `run_grid` with `execution` as it is, both under the
     directory's `study_lock`.
 
     Returns
@@ -633,19 +653,17 @@ def run_study(
     with study_lock(out_dir):
         study = prepare_study_dir(out_dir, scenario, config)
         return study, run_grid(
-            cells, cell_function, study, config, workers=execution.workers,
-            backend=execution.backend, address=execution.address, progress=execution.progress,
-            description=description,
-        )  # fmt: skip
+            cells, cell_function, study, config, execution, description=description
+        )
 
 
-def _execute(todo, cell_function, config, scenario_toml, workers, backend, address):
+def _execute(todo, cell_function, config, scenario_toml, execution):
     """Yield (cell, result) as results arrive."""
     if not todo:
         return
-    if backend == "ray":
-        yield from _execute_on_ray(todo, cell_function, config, scenario_toml, workers, address)
-    elif workers == 1:
+    if execution.backend == "ray":
+        yield from _execute_on_ray(todo, cell_function, config, scenario_toml, execution)
+    elif execution.workers == 1:
         for cell in todo:
             yield cell, cell_function(cell, config, scenario_toml)
     else:
@@ -653,7 +671,7 @@ def _execute(todo, cell_function, config, scenario_toml, workers, backend, addre
         with (
             _one_thread_environment(),
             concurrent.futures.ProcessPoolExecutor(
-                max_workers=workers, mp_context=context, initializer=_one_thread_worker
+                max_workers=execution.workers, mp_context=context, initializer=_one_thread_worker
             ) as pool,
         ):
             futures = {
@@ -668,7 +686,7 @@ def _execute(todo, cell_function, config, scenario_toml, workers, backend, addre
                 raise
 
 
-def _execute_on_ray(todo, cell_function, config, scenario_toml, workers, address):
+def _execute_on_ray(todo, cell_function, config, scenario_toml, execution):
     try:
         import ray
     except ImportError as error:
@@ -678,8 +696,8 @@ def _execute_on_ray(todo, cell_function, config, scenario_toml, workers, address
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(
-            address=address,
-            num_cpus=None if address else workers,
+            address=execution.address,
+            num_cpus=None if execution.address else execution.workers,
             include_dashboard=False,
             log_to_driver=False,
             runtime_env={"env_vars": dict(_ONE_THREAD)},

@@ -71,7 +71,7 @@ import pandas as pd
 
 from studies.files import named_write
 from studies.grid import reading_study
-from studies.tables import format_table, summarize_runs, write_csvs
+from studies.tables import SUMMARY_METRICS, format_table, summarize_runs, write_csvs
 
 __all__ = [
     "NOT_ENOUGH_RUNS",
@@ -174,13 +174,7 @@ class PairedTables(NamedTuple):
 # one of them that is not a number is refused. Other columns (a sweep's parameter) are numbers
 # where every cell is one, text otherwise.
 NUMBER_COLUMNS = (
-    "energy_J",
-    "delay_s",
-    "unfinished_bits",
-    "uav_energy_J",
-    "solve_time_s",
-    "decision_time_us",
-    "training_time_s",
+    *(name for name in SUMMARY_METRICS if name != "cost"),
     "num_slots",
     "lower_bound",
     "gap_to_bound",

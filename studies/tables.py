@@ -12,15 +12,18 @@ from studies.files import write_together
 
 __all__ = ["format_table", "summarize_runs", "write_csv", "write_csvs"]
 
+# The time columns a study's run row has beside `Evaluation.table_row`'s (`studies.methods.
+# run_cell`): the time to a plan, a policy's time per decision and one-off training.
+TIMING_COLUMNS = ("solve_time_s", "decision_time_us", "training_time_s")
+
+# The run columns a summary gives the mean and confidence interval of.
 SUMMARY_METRICS = (
     "cost",
     "energy_J",
     "delay_s",
     "unfinished_bits",
     "uav_energy_J",
-    "solve_time_s",
-    "decision_time_us",
-    "training_time_s",
+    *TIMING_COLUMNS,
 )
 
 

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from drl.env import GeneralObservationSlices, ObservationSlices, UavMecEnv, observation_slices
+from drl.env import (
+    EnvConfig,
+    GeneralObservationSlices,
+    ObservationSlices,
+    UavMecEnv,
+    observation_slices,
+)
 from solvers.safety import ShieldedDecision
 
 
@@ -32,7 +38,8 @@ def test_bad_settings_are_refused_naming_value_and_range(scenario, kwargs, messa
 
 def test_the_edges_of_the_allowed_settings_are_allowed(scenario):
     env = UavMecEnv(scenario, shaping_discount=1.0, silence_threshold=0.0, max_slots=1)
-    assert env.shaping_discount == 1.0 and env.silence_threshold == 0.0 and env.max_slots == 1
+    assert env.config.shaping_discount == 1.0 and env.config.silence_threshold == 0.0
+    assert env.config.max_slots == 1
 
 
 def _action(env, speed=0.5, polar=0.5, azimuth=0.5, power=0.5, cpu=0.5):
@@ -110,10 +117,18 @@ def _refused(error, message):
 def test_refusals_name_the_setting_and_what_is_allowed(scenario):
     with _refused(ValueError, "observation = 'layout'; allowed: paper, general"):
         observation_slices(5, "layout")
-    with _refused(ValueError, "power_action = 'linear'; allowed: paper, shifted"):
+    with _refused(ValueError, "EnvConfig.power_action = 'linear'; allowed: paper, shifted"):
         UavMecEnv(scenario, power_action="linear")
-    with _refused(ValueError, "shaping_discount: the shaping's potential needs shield='safe'"):
+    with _refused(
+        ValueError, "EnvConfig.shaping_discount: the shaping's potential needs shield='safe'"
+    ):
         UavMecEnv(scenario, shield="none", shaping_discount=0.9)
+    with _refused(ValueError, "EnvConfig.max_slots = 0; allowed: an integer >= 1"):
+        EnvConfig(max_slots=0)
+    with _refused(TypeError, "config = 'safe'; allowed: an EnvConfig or None"):
+        UavMecEnv(scenario, "noma", "safe")
+    with pytest.raises(TypeError, match=r"^unknown EnvConfig field\(s\): max_slot; allowed: "):
+        UavMecEnv(scenario, max_slot=3)
     env = UavMecEnv(scenario)
     with _refused(RuntimeError, "call reset() before step()"):
         env.step(_action(env))

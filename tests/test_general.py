@@ -59,7 +59,7 @@ def test_the_slices_of_each_observation_tile_it():
 
 def test_the_paper_observation_stays_the_default():
     env = UavMecEnv(S, "noma")
-    assert env.observation == "paper" and env.power_action == "paper"
+    assert env.config.observation == "paper" and env.config.power_action == "paper"
     assert env.observation_space.shape == (23,) and env.observation_space.low.min() == 0.0
 
 

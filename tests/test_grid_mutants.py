@@ -15,7 +15,16 @@ import pytest
 from model import processes
 from model.scenario import Scenario, with_random_users
 from studies import grid
-from studies.grid import Cell, CellResult, StudyConfigError, prepare_study_dir, run_grid
+from studies.grid import (
+    Cell,
+    CellResult,
+    Execution,
+    StudyConfigError,
+    prepare_study_dir,
+    run_grid,
+)
+
+QUIET = Execution(progress=False)
 
 
 def _value(cell, config, scenario_toml):
@@ -100,12 +109,26 @@ def test_a_config_change_names_every_changed_key_sorted(tmp_path, scenario):
     assert stored == {"a": 1, "b": 1, "c": 1}  # the refused configuration is not written
 
 
-def test_bad_backend_and_worker_counts_are_refused(tmp_path, scenario):
+def test_bad_backend_and_worker_counts_are_refused_when_the_execution_is_made():
+    message = r"^Execution\.backend = 'dask' is not allowed; allowed: local, ray$"
+    with pytest.raises(ValueError, match=message):
+        Execution(backend="dask")
+    for workers in (0, -1, 1.5, True, "2"):
+        message = rf"^Execution\.workers = {re.escape(repr(workers))} is not allowed; allowed: an "
+        with pytest.raises(ValueError, match=message + r"integer >= 1$"):
+            Execution(workers=workers, backend="ray")
+    assert Execution(workers=3, backend="ray", address="x:1", progress=False).workers == 3
+
+
+def test_run_grid_refuses_settings_that_are_not_an_execution(tmp_path, scenario):
     study = prepare_study_dir(tmp_path, scenario, {})
-    with pytest.raises(ValueError, match="backend = 'dask' is not allowed; allowed: local, ray"):
-        run_grid([Cell("m", "noma")], _value, study, {}, backend="dask", progress=False)
-    with pytest.raises(ValueError, match="workers = 0 is not allowed"):
-        run_grid([Cell("m", "noma")], _value, study, {}, workers=0, progress=False)
+    for execution in (2, {}, None):
+        message = rf"^run_grid's execution = {re.escape(repr(execution))} is not allowed; allowed"
+        with pytest.raises(TypeError, match=message):
+            run_grid([Cell("m", "noma")], _value, study, {}, execution)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'workers'"):
+        run_grid([Cell("m", "noma")], _value, study, {}, workers=2)  # the old loose keywords
+    assert grid.finished_cells(study) == []  # nothing ran
 
 
 def test_a_repeated_cell_runs_once(tmp_path, scenario):
@@ -118,7 +141,7 @@ def test_a_repeated_cell_runs_once(tmp_path, scenario):
         return CellResult({"value": 1})
 
     cells = [Cell("m", "noma"), Cell("m", "noma")]
-    assert run_grid(cells, count, study, {}, progress=False) == [{"value": 1}]
+    assert run_grid(cells, count, study, {}, QUIET) == [{"value": 1}]
     assert calls == [Cell("m", "noma")]
 
 
@@ -164,7 +187,7 @@ def test_worker_processes_are_spawned_on_one_thread_each(tmp_path, scenario, mon
     _InlinePool.made.clear()
     study = prepare_study_dir(tmp_path, scenario, {})
     cells = [Cell("m", "noma", "paper", seed) for seed in range(3)]
-    rows = run_grid(cells, _value, study, {}, workers=2, progress=False)
+    rows = run_grid(cells, _value, study, {}, Execution(workers=2, progress=False))
     assert [row["value"] for row in rows] == [0, 2, 4]
     (pool,) = _InlinePool.made
     assert pool.settings == (2, "spawn") and pool.initializer is grid._one_thread_worker
@@ -180,9 +203,9 @@ def test_a_failing_worker_cancels_the_cells_not_started(tmp_path, scenario, monk
     def fail(cell, config, scenario_toml):
         raise RuntimeError(f"cell {cell.seed} failed")
 
+    cells = [Cell("m", "noma", "paper", s) for s in range(3)]
     with pytest.raises(RuntimeError, match="failed"):
-        run_grid([Cell("m", "noma", "paper", s) for s in range(3)], fail, study, {}, workers=2,
-                 progress=False)  # fmt: skip
+        run_grid(cells, fail, study, {}, Execution(workers=2, progress=False))
     assert _InlinePool.made[0].cancelled == 3
 
 
@@ -278,7 +301,8 @@ def test_the_ray_backend_starts_ray_with_one_thread_and_stops_it(tmp_path, scena
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
     study = prepare_study_dir(tmp_path, scenario, {})
     cells = [Cell("m", "noma", "paper", seed) for seed in range(3)]
-    rows = run_grid(cells, _value, study, {"k": 7}, workers=2, backend="ray", progress=False)
+    execution = Execution(workers=2, backend="ray", progress=False)
+    rows = run_grid(cells, _value, study, {"k": 7}, execution)
     assert rows == [{"value": 2 * seed, "threads": "1", "k": 7} for seed in range(3)]
     init = fake.calls[0]
     assert init == (
@@ -300,11 +324,12 @@ def test_the_ray_backend_joins_a_cluster_and_leaves_it_running(tmp_path, scenari
     fake = _FakeRay(initialized=True)
     monkeypatch.setitem(sys.modules, "ray", fake)
     study = prepare_study_dir(tmp_path, scenario, {})
-    run_grid([Cell("m", "noma")], _value, study, {}, backend="ray", progress=False)
+    run_grid([Cell("m", "noma")], _value, study, {}, Execution(backend="ray", progress=False))
     assert "init" not in [name for name, _ in fake.calls] and fake.initialized
     fake = _FakeRay()
     monkeypatch.setitem(sys.modules, "ray", fake)
-    run_grid([Cell("m", "tdma")], _value, study, {}, backend="ray", address="x:1", progress=False)
+    execution = Execution(backend="ray", address="x:1", progress=False)
+    run_grid([Cell("m", "tdma")], _value, study, {}, execution)
     assert fake.calls[0][1]["address"] == "x:1" and fake.calls[0][1]["num_cpus"] is None
 
 
@@ -313,7 +338,7 @@ def test_the_ray_backend_without_ray_says_how_to_install_it(tmp_path, scenario, 
     study = prepare_study_dir(tmp_path, scenario, {})
     message = r"^the Ray backend needs Ray: pip install 'uavmec\[ray\]' \(or pip install ray\)$"
     with pytest.raises(RuntimeError, match=message):
-        run_grid([Cell("m", "noma")], _value, study, {}, backend="ray", progress=False)
+        run_grid([Cell("m", "noma")], _value, study, {}, Execution(backend="ray", progress=False))
 
 
 def test_a_scenario_passes_to_the_cell_as_the_studys_toml(tmp_path):
@@ -325,7 +350,7 @@ def test_a_scenario_passes_to_the_cell_as_the_studys_toml(tmp_path):
         lambda cell, config, toml: seen.append((config, toml)) or CellResult({}),
         study,
         {"k": 1},
-        progress=False,
+        QUIET,
     )
     from model.scenario_file import scenario_to_toml
 
@@ -362,15 +387,20 @@ def test_an_empty_cell_file_is_named_empty(tmp_path, scenario):
         grid.load_row(study, cell)
 
 
-def test_run_study_passes_the_config_and_the_execution_settings(tmp_path, scenario):
+def test_run_study_passes_the_config_and_the_execution_settings(
+    tmp_path, scenario, monkeypatch, capsys
+):
     cells = [Cell("m", "noma", "paper", 1)]
-    quiet = grid.Execution(progress=False)
-    study, rows = grid.run_study(tmp_path / "s", scenario, {"k": 3}, cells, _value, quiet)
+    study, rows = grid.run_study(tmp_path / "s", scenario, {"k": 3}, cells, _value, QUIET)
     assert rows == [{"value": 2, "threads": os.environ.get("OMP_NUM_THREADS"), "k": 3}]
     assert json.loads((study / "config.json").read_text()) == {"k": 3}
-    with pytest.raises(ValueError, match="workers = 0"):
-        grid.run_study(tmp_path / "t", scenario, {}, cells, _value,
-                       grid.Execution(workers=0, progress=False))  # fmt: skip
+    assert capsys.readouterr() == ("", "")  # no progress bar: progress=False reached run_grid
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _InlinePool)
+    _InlinePool.made.clear()
+    grid.run_study(
+        tmp_path / "t", scenario, {}, cells, _value, Execution(workers=2, progress=False)
+    )
+    assert [pool.settings for pool in _InlinePool.made] == [(2, "spawn")]  # and the worker count
 
 
 def test_a_lock_holder_is_asked_with_signal_0_only(monkeypatch):
@@ -406,7 +436,8 @@ def _echo(cell, config, scenario_toml):
 def test_a_ray_task_gets_the_cell_the_config_and_the_scenario(tmp_path, scenario, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", _FakeRay())
     study = prepare_study_dir(tmp_path, scenario, {"k": 1})
-    rows = run_grid([Cell("m", "noma")], _echo, study, {"k": 1}, backend="ray", progress=False)
+    execution = Execution(backend="ray", progress=False)
+    rows = run_grid([Cell("m", "noma")], _echo, study, {"k": 1}, execution)
     assert rows == [{"config": {"k": 1}, "toml": (study / "scenario.toml").read_text()}]
 
 
@@ -466,25 +497,25 @@ def test_a_row_that_says_a_plan_was_handed_over_needs_the_plan(tmp_path, scenari
 def test_the_progress_bar_counts_cells_and_says_what_it_resumes(tmp_path, scenario, capsys):
     study = prepare_study_dir(tmp_path, scenario, {})
     cells = [Cell("m", "noma", "paper", seed) for seed in range(3)]
-    run_grid(cells[:1], _value, study, {}, progress=True, description="demo")
+    run_grid(cells[:1], _value, study, {}, Execution(progress=True), description="demo")
     out, first = capsys.readouterr()
     assert "resuming" not in out + first  # nothing was done before
     assert "demo: 100%" in first and "1/1" in first and "cell/s" in first
-    run_grid(cells, _value, study, {}, progress=True, description="demo")
+    run_grid(cells, _value, study, {}, Execution(progress=True), description="demo")
     out, err = capsys.readouterr()
     assert "resuming: 1 of 3 cells already done" in out
     assert "demo:  33%" in err and "1/3" in err and "3/3" in err
-    run_grid(cells, _value, study, {}, progress=True, description="demo")
+    run_grid(cells, _value, study, {}, Execution(progress=True), description="demo")
     assert "resuming" not in "".join(capsys.readouterr())  # nothing left to do
-    run_grid(cells, _value, study, {}, progress=False)
+    run_grid(cells, _value, study, {}, QUIET)
     assert capsys.readouterr() == ("", "")
 
 
 def test_a_stored_cell_of_another_cell_with_the_same_key_is_recomputed(tmp_path, scenario, capsys):
     study = prepare_study_dir(tmp_path, scenario, {})
     first, second = Cell("a b", "noma", "paper", 1), Cell("a-b", "noma", "paper", 1)
-    run_grid([first], _value, study, {}, progress=False)
-    assert run_grid([second], _value, study, {}, progress=False)[0]["value"] == 2
+    run_grid([first], _value, study, {}, QUIET)
+    assert run_grid([second], _value, study, {}, QUIET)[0]["value"] == 2
     assert "holds another cell" in capsys.readouterr().err
     assert grid.load_row(study, second)["value"] == 2
 
@@ -494,7 +525,9 @@ def test_a_worker_process_gets_the_cell_the_config_and_the_scenario(
 ):
     monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _InlinePool)
     study = prepare_study_dir(tmp_path, scenario, {"k": 1})
-    rows = run_grid([Cell("m", "noma")], _echo, study, {"k": 1}, workers=2, progress=False)
+    rows = run_grid(
+        [Cell("m", "noma")], _echo, study, {"k": 1}, Execution(workers=2, progress=False)
+    )
     assert rows == [{"config": {"k": 1}, "toml": (study / "scenario.toml").read_text()}]
 
 

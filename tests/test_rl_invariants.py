@@ -43,11 +43,11 @@ def _uniform_actions(env, seed):
 def test_the_training_environment_shapes_with_the_agents_own_discount(scenario, gamma):
     config = DDPGConfig(gamma=gamma)
     assert config.reward_shaping  # on with the layer by default
-    assert environment_of(config, scenario, "noma").shaping_discount == gamma
+    assert environment_of(config, scenario, "noma").config.shaping_discount == gamma
     off = dataclasses.replace(config, reward_shaping=False)
-    assert environment_of(off, scenario, "noma").shaping_discount is None
+    assert environment_of(off, scenario, "noma").config.shaping_discount is None
     unshielded = DDPGConfig(gamma=gamma, shield="none")
-    assert environment_of(unshielded, scenario, "noma").shaping_discount is None
+    assert environment_of(unshielded, scenario, "noma").config.shaping_discount is None
 
 
 def test_each_shaping_term_is_gamma_phi_next_minus_phi(small):

@@ -46,8 +46,8 @@ def test_run_grid_skips_finished_cells(tmp_path, scenario):
 
     study = prepare_study_dir(tmp_path, scenario, {})
     cells = [Cell("m", "noma", "paper", seed) for seed in range(3)]
-    assert run_grid(cells[:2], count, study, {}, progress=False) == [{"value": 0}, {"value": 2}]
-    assert run_grid(cells, count, study, {}, progress=False)[2] == {"value": 4}
+    assert run_grid(cells[:2], count, study, {}, QUIET) == [{"value": 0}, {"value": 2}]
+    assert run_grid(cells, count, study, {}, QUIET)[2] == {"value": 4}
     assert calls == [c.key for c in cells]  # each cell once
 
 

@@ -13,13 +13,22 @@ from pathlib import Path
 import pytest
 
 from model.scenario import Scenario
-from studies.grid import Cell, CellResult, finished_cells, load_row, prepare_study_dir, run_grid
+from studies.grid import (
+    Cell,
+    CellResult,
+    Execution,
+    finished_cells,
+    load_row,
+    prepare_study_dir,
+    run_grid,
+)
 from studies.methods import run_cell
 from studies.presets import method_settings
 from studies.security import run_security
 
 ROOT = Path(__file__).resolve().parents[1]
 CELLS = [Cell("m", "noma", "paper", seed) for seed in range(3)]
+QUIET = Execution(progress=False)
 
 
 def _counting(calls):
@@ -33,7 +42,7 @@ def _counting(calls):
 def _finished_study(tmp_path):
     study = prepare_study_dir(tmp_path / "study", Scenario(), {})
     calls = []
-    run_grid(CELLS, _counting(calls), study, {}, progress=False)
+    run_grid(CELLS, _counting(calls), study, {}, QUIET)
     assert len(calls) == 3
     return study
 
@@ -70,7 +79,7 @@ def test_a_broken_cell_file_is_named_and_recomputed(tmp_path, capsys, breakage):
     damage(broken)
     capsys.readouterr()
     calls = []
-    rows = run_grid(CELLS, _counting(calls), study, {}, progress=False)
+    rows = run_grid(CELLS, _counting(calls), study, {}, QUIET)
     assert calls == [CELLS[1].key]  # only the broken cell again
     assert [row["value"] for row in rows] == [0, 2, 4]
     err = capsys.readouterr().err
@@ -98,7 +107,7 @@ def test_a_cell_file_holding_another_cell_is_broken(tmp_path, capsys):
     cells = study / "cells"
     (cells / f"{CELLS[0].key}.json").write_text((cells / f"{CELLS[2].key}.json").read_text())
     calls = []
-    rows = run_grid(CELLS, _counting(calls), study, {}, progress=False)
+    rows = run_grid(CELLS, _counting(calls), study, {}, QUIET)
     assert calls == [CELLS[0].key] and [row["value"] for row in rows] == [0, 2, 4]
     assert "holds another cell" in capsys.readouterr().err
 
@@ -109,7 +118,7 @@ _HOLDER = textwrap.dedent(
     import sys, time
     from pathlib import Path
     from model.scenario import Scenario
-    from studies.grid import Cell, CellResult, prepare_study_dir, run_grid
+    from studies.grid import Cell, CellResult, Execution, prepare_study_dir, run_grid
 
     study, gate = Path(sys.argv[1]), Path(sys.argv[2])
 
@@ -120,7 +129,8 @@ _HOLDER = textwrap.dedent(
         return CellResult({"value": cell.seed})
 
     prepare_study_dir(study, Scenario(), {})
-    run_grid([Cell("m", "noma", "paper", s) for s in range(3)], wait, study, {}, progress=False)
+    cells = [Cell("m", "noma", "paper", s) for s in range(3)]
+    run_grid(cells, wait, study, {}, Execution(progress=False))
     """
 )
 
@@ -146,16 +156,15 @@ def test_a_second_process_on_the_same_study_refuses_naming_the_holder(tmp_path):
     try:
         calls = []
         with pytest.raises(RuntimeError, match=rf"pid {process.pid}\b") as error:
-            run_grid(CELLS, _counting(calls), study, {}, progress=False)
+            run_grid(CELLS, _counting(calls), study, {}, QUIET)
         from studies.grid import StudyLockedError
 
         assert isinstance(error.value, StudyLockedError) and str(study) in str(error.value)
         assert calls == []  # nothing computed twice
         with pytest.raises(StudyLockedError):  # run_study takes it before touching the config
-            from studies.grid import Execution, run_study
+            from studies.grid import run_study
 
-            run_study(study, Scenario(), {"another": 1}, CELLS, _counting(calls),
-                      Execution(progress=False))  # fmt: skip
+            run_study(study, Scenario(), {"another": 1}, CELLS, _counting(calls), QUIET)
         assert json.loads((study / "config.json").read_text()) == {}
     finally:
         gate.write_text("")
@@ -163,7 +172,7 @@ def test_a_second_process_on_the_same_study_refuses_naming_the_holder(tmp_path):
     assert process.returncode == 0, err
     assert not (study / "study.lock").exists()  # released on exit
     calls = []
-    assert [r["value"] for r in run_grid(CELLS, _counting(calls), study, {}, progress=False)] == [
+    assert [r["value"] for r in run_grid(CELLS, _counting(calls), study, {}, QUIET)] == [
         0,
         1,
         2,
@@ -177,7 +186,7 @@ def test_a_stale_lock_of_a_killed_process_is_taken_over(tmp_path, capsys):
     process.wait()
     assert (study / "study.lock").read_text().strip() == str(process.pid)  # left behind
     calls = []
-    rows = run_grid(CELLS, _counting(calls), study, {}, progress=False)
+    rows = run_grid(CELLS, _counting(calls), study, {}, QUIET)
     assert [row["value"] for row in rows] == [0, 2, 4]
     err = capsys.readouterr().err
     assert f"pid {process.pid}" in err and "no longer runs" in err and "taking" in err
@@ -191,10 +200,10 @@ def test_the_lock_is_released_on_an_exception(tmp_path):
         raise RuntimeError("cell failed")
 
     with pytest.raises(RuntimeError, match="cell failed"):
-        run_grid(CELLS, fail, study, {}, progress=False)
+        run_grid(CELLS, fail, study, {}, QUIET)
     assert not (study / "study.lock").exists()
     calls = []
-    run_grid(CELLS, _counting(calls), study, {}, progress=False)
+    run_grid(CELLS, _counting(calls), study, {}, QUIET)
     assert len(calls) == 3
 
 
@@ -210,7 +219,7 @@ SECURITY_CELLS = [
 def _security_study(tmp_path):
     config = {"preset": "quick", "methods": method_settings("quick", ["local", "fly-and-serve"])}
     study = prepare_study_dir(tmp_path / "study", Scenario(), config)
-    run_grid(SECURITY_CELLS, run_cell, study, config, progress=False)
+    run_grid(SECURITY_CELLS, run_cell, study, config, QUIET)
     return study
 
 

@@ -27,6 +27,7 @@ from model.scenario import Scenario
 from studies.grid import (
     Cell,
     CellResult,
+    Execution,
     _store,
     finished_cells,
     load_row,
@@ -131,6 +132,7 @@ def test_a_run_without_a_plan_is_a_legitimate_row(tmp_path):
 
 # --- 2. cell files, their plans included, checked and recomputed -------------------------------
 CELLS = [Cell("m", "noma", "paper", seed) for seed in range(2)]
+QUIET = Execution(progress=False)
 PLAN = "slot,x_m,power_1_w\n0,1.0,0.5\n1,2.0,0.5\n2,3.0,\n"  # two slots, then the last position
 
 
@@ -156,14 +158,14 @@ PLAN_DAMAGE = {
 def test_a_broken_plan_file_is_not_finished_and_a_rerun_recomputes_it(tmp_path, capsys, damage):
     study = prepare_study_dir(tmp_path / "study", Scenario(), {})
     calls = []
-    run_grid(CELLS, _planning(calls), study, {}, progress=False)
+    run_grid(CELLS, _planning(calls), study, {}, QUIET)
     text, problem = PLAN_DAMAGE[damage]
     plan = study / "cells" / f"{CELLS[1].key}.plan.csv"
     plan.write_text(text)
     assert finished_cells(study) == CELLS[:1]
     assert problem in capsys.readouterr().err
     calls.clear()
-    run_grid(CELLS, _planning(calls), study, {}, progress=False)
+    run_grid(CELLS, _planning(calls), study, {}, QUIET)
     assert calls == [CELLS[1].key]
     assert plan.read_text() == PLAN and finished_cells(study) == CELLS
 
@@ -172,7 +174,7 @@ def _security_study(tmp_path):
     config = {"preset": "quick", "methods": method_settings("quick", ["fly-and-serve"])}
     cells = [Cell("fly-and-serve", "tdma"), Cell("fly-and-serve", "noma")]
     study = prepare_study_dir(tmp_path / "study", Scenario(), config)
-    run_grid(cells, run_cell, study, config, progress=False)
+    run_grid(cells, run_cell, study, config, QUIET)
     return study, cells, config
 
 
@@ -183,7 +185,7 @@ def test_security_asks_for_a_rerun_only_where_the_rerun_recomputes(tmp_path):
     with pytest.raises(ValueError, match="run the study that made it again") as error:
         run_security(study, samples=10, echo=lambda *_: None)
     assert str(plan) in str(error.value) and "ends inside a line" in str(error.value)
-    run_grid(cells, run_cell, study, config, progress=False)  # the rerun the message asks for
+    run_grid(cells, run_cell, study, config, QUIET)  # the rerun the message asks for
     table = run_security(study, samples=10, echo=lambda *_: None)
     assert len(table) == 2
 
@@ -199,7 +201,7 @@ def _strict(text: str):
 def test_cell_files_are_strict_json_and_null_reads_back_as_nan(tmp_path):
     study = prepare_study_dir(tmp_path / "study", Scenario(), {"budget": math.nan})
     _strict((study / "config.json").read_text())
-    run_grid(CELLS, _planning([]), study, {}, progress=False)
+    run_grid(CELLS, _planning([]), study, {}, QUIET)
     text = (study / "cells" / f"{CELLS[0].key}.json").read_text()
     assert _strict(text)["row"]["decision_time_us"] is None and "NaN" not in text
     row = load_row(study, CELLS[0])
@@ -407,7 +409,7 @@ WORKER_STUDY = """
 import os, sys, time
 from pathlib import Path
 from model.scenario import Scenario
-from studies.grid import Cell, CellResult, prepare_study_dir, run_grid
+from studies.grid import Cell, CellResult, Execution, prepare_study_dir, run_grid
 
 def wait(cell, config, scenario_toml):
     Path(config["pids"], str(os.getpid())).write_text("")
@@ -417,7 +419,7 @@ def wait(cell, config, scenario_toml):
 if __name__ == "__main__":
     study = prepare_study_dir({study!r}, Scenario(), {{}})
     cells = [Cell("m", "noma", "paper", seed) for seed in range(2)]
-    run_grid(cells, wait, study, {{"pids": {pids!r}}}, workers=2, progress=False)
+    run_grid(cells, wait, study, {{"pids": {pids!r}}}, Execution(workers=2, progress=False))
 """
 
 

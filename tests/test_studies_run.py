@@ -175,9 +175,8 @@ def _grid(study_dir: Path, backend: str, workers: int) -> pd.DataFrame:
     from model.scenario import Scenario
 
     prepare_study_dir(study_dir, Scenario(), config)
-    rows = run_grid(
-        cells, run_cell, study_dir, config, workers=workers, backend=backend, progress=False
-    )
+    execution = Execution(workers=workers, backend=backend, progress=False)
+    rows = run_grid(cells, run_cell, study_dir, config, execution)
     return pd.DataFrame(rows).drop(columns=TIMING)
 
 
