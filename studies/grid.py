@@ -191,9 +191,15 @@ def prepare_study_dir(study_dir, scenario: Scenario, config: dict) -> Path:
     ------
     StudyConfigError
         If the directory already holds a study of another scenario or configuration: its cells
-        would not be comparable, so it is not resumed.
+        would not be comparable, so it is not resumed; or if it is a training run's
+        (`is_training_run_dir`), whose config.json the study's would replace.
     """
     study = Path(study_dir)
+    if is_training_run_dir(study):
+        raise StudyConfigError(
+            f"{study} is a training run's directory (it holds its checkpoint and config.json); "
+            "choose another directory for the study"
+        )
     (study / "cells").mkdir(parents=True, exist_ok=True)
     scenario_file = study / "scenario.toml"
     config_file = study / "config.json"

@@ -353,6 +353,19 @@ def test_a_study_refuses_to_write_into_a_training_run(run, tmp_path):
     assert sorted(training.iterdir()) == before
 
 
+def test_a_study_made_from_python_refuses_a_training_run_too(tmp_path):
+    from studies.grid import StudyConfigError, run_study
+
+    training = tmp_path / "train"
+    training.mkdir()
+    (training / "config.json").write_text('{"episodes": 3}')
+    (training / "checkpoint.pt").write_bytes(b"weights")
+    before = {path.name: path.read_bytes() for path in training.iterdir()}
+    with pytest.raises(StudyConfigError, match="is a training run's directory"):
+        run_study(training, Scenario(), {}, CELLS, _planning([]), QUIET)
+    assert {path.name: path.read_bytes() for path in training.iterdir()} == before
+
+
 # --- 6. full disk ------------------------------------------------------------------------------
 def _disk_full_on(monkeypatch, call: int):
     """DataFrame.to_csv raising ENOSPC (no file named, as the system says it) on call `call`."""
