@@ -14,8 +14,9 @@ here.
 Not recomputed here (they come from learned runs, from studies on disk or from timings, or take
 minutes): the DDPG, TD3, SAC and PPO results, the study tables and figures (except the all-local
 points, which are deterministic and cheap), SCA/BCD on the ten random layouts (8-24 s each),
-SCA/BCD polishing a given plan (15-25 s each; the ``measured`` rows of docs/data/claims.csv),
-the bound benchmark's order-following plan, and every time and speed-up.
+SCA/BCD polishing a given plan (15-25 s each), the bound benchmark's order-following plan, and
+every time and speed-up: the ``measured`` rows of docs/data/claims.csv, records not rerun, whose
+commits docs/make_results.py names.
 """
 
 import csv
@@ -392,3 +393,34 @@ def test_the_local_points_of_the_figures(scenario):
     printed = claimed("fig6-local-smallest", "fig6-local-largest")
     sizes = (float(smallest) * 1e6, float(largest) * 1e6)
     assert_printed([local_cost(task_bits=bits) for bits in sizes], printed)  # Fig. 6
+
+
+# --- docs/sca.md: the loitering start where hovering overspends the budget -----------------------
+def test_loitering_heuristics_on_ten_users(scenario):
+    """docs/sca.md: with ten random users (random layout 0, NOMA) both hovering heuristics
+    overspend the UAV's budget and their loitering versions are feasible, using 17.0-17.2 kJ."""
+    low, high = claimed("loiter-k10-energy-low", "loiter-k10-energy-high")
+    layout = with_random_users(scenario, 0, num_users=10)
+    used = []
+    for make in (fly_and_serve_plan, shared_hover_plan):
+        with pytest.raises(InfeasiblePlanError):
+            make(layout, "noma")
+        judged = evaluate(layout, make(layout, "noma", loiter=True), "noma")
+        assert judged.feasible
+        used.append(judged.uav_energy_j / 1e3)
+    assert_printed((min(used), max(used)), (low, high))
+
+
+# --- docs/drl.md: the shaped runs' polished plans -------------------------------------------------
+def test_the_shaped_runs_polished_plans(scenario):
+    """docs/data/ddpg-shaped-polished.csv: the cost of each shaped run's committed
+    `polished_plan.csv`, judged again (every plan feasible)."""
+    from model.plan import Plan
+
+    runs = DOCS.parent / "runs" / "shaped"
+    for row in recorded("ddpg-shaped-polished"):
+        scheme = row["run"].split("-")[1]
+        plan = Plan.from_csv(runs / row["run"] / "polished_plan.csv", scenario)
+        judged = evaluate(scenario, plan, scheme)
+        assert judged.feasible, row["run"]
+        assert_printed((judged.cost,), (row["polished_cost"],))

@@ -79,7 +79,7 @@ def test_a_stale_inline_value_is_found_and_rewritten():
     assert page.count(value) == 1
     stale = page.replace(value, value.replace("1, 3", "3, 1"))
     rewritten, found, names = make_results.rewrite_values(stale)
-    assert found == names == ["bound-noma-order"]
+    assert "bound-noma-order" in found and names == ["bound-noma-order"]
     assert rewritten == page  # only the value changes, and back to what claims.csv says
     assert make_results.rewrite_values(page)[2] == []
 
@@ -202,3 +202,58 @@ def test_the_generalise_table_reads_the_study_csv():
     rows = make_results.read_rows(make_results.GENERALISE)
     shown = [row for row in rows if row["method"] != "sca"]
     assert len(block(page, "generalise").strip().splitlines()) == 2 + 2 + len(shown)
+
+
+def test_a_stale_derived_value_is_rewritten_from_its_data_file():
+    """An inline value of `make_results.DERIVED` is read from its data file, as a claim is."""
+    page = (ROOT / "docs" / "drl.md").read_text(encoding="utf-8")
+    value = "<!-- value: polished-noma-seed2-cost -->14.94<!-- end value -->"
+    assert page.count(value) == 1
+    stale = page.replace(value, value.replace("14.94", "14.95"))
+    rewritten, found, names = make_results.rewrite_values(stale)
+    assert "polished-noma-seed2-cost" in found and names == ["polished-noma-seed2-cost"]
+    assert rewritten == page
+
+
+def test_every_derived_value_is_named_once_and_shown():
+    values = make_results.inline_values()
+    assert not set(make_results.DERIVED) & set(make_results.claims())
+    pages = "".join(page.read_text(encoding="utf-8") for page in make_results.PAGES)
+    for name in make_results.DERIVED:
+        assert f"<!-- value: {name} -->{values[name]['value']}<!-- end value -->" in pages, name
+
+
+def test_the_shaped_table_reads_the_runs():
+    page = (ROOT / "docs" / "drl.md").read_text(encoding="utf-8")
+    shaped = block(page, "ddpg-shaped")
+    assert "`runs/shaped/*/greedy.csv`" in shaped and "ddpg-shaped-polished.csv" in shaped
+    assert "| NOMA seed 0 | 19.58 (240, 116) | 105.21 | 19.02 | 22.14 / 26.86 |" in shaped
+
+
+def test_the_benchmark_values_are_read_from_its_output(tmp_path, monkeypatch):
+    """The latest DDPG benchmark's numbers (docs/drl.md, general.md, benchmarks.md) follow
+    runs/bench_ddpg.txt: a changed line there changes the value, and nothing else."""
+    text = make_results.BENCH_DDPG.read_text(encoding="utf-8")
+    assert make_results.DERIVED["bench-uavmec-steps"]() in text
+    assert make_results.DERIVED["bench-16-uavmec-steps"]().replace(" ", "") in text
+    changed = text.replace(
+        "uavmec DDPG                                 108.0", "uavmec DDPG  109.5"
+    )
+    assert changed != text
+    bench = tmp_path / "bench_ddpg.txt"
+    bench.write_text(changed, encoding="utf-8")
+    monkeypatch.setattr(make_results, "BENCH_DDPG", bench)
+    assert make_results.DERIVED["bench-uavmec-steps"]() == "109.5"
+    assert make_results.DERIVED["bench-sb3-steps"]() == "70.5"
+
+
+def test_the_shielded_runs_sentence_names_the_outlier():
+    """docs/drl.md's "Which policy a run hands over": the last policies and the best
+    checkpoints' gains of runs/summary.csv, NOMA seed 2 (its long local tail) apart."""
+    derived = make_results.DERIVED
+    summary = make_results.read_rows(make_results.SUMMARY)
+    costs = [float(row["cost"]) for row in summary if row["shield"] == "safe"]
+    low, high = (float(end) for end in derived["shielded-last-costs"]().split("-"))
+    assert round(max(costs), 2) == float(derived["ddpg-noma-seed2-last-cost"]()) > high
+    assert low == round(min(costs), 2)
+    assert float(derived["shielded-noma-seed2-best-gain"]()) > 100.0
