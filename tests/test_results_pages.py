@@ -73,14 +73,23 @@ def test_text_outside_the_blocks_is_left_alone():
     )
 
 
-def test_a_stale_inline_value_is_found_and_rewritten():
-    page = (ROOT / "docs" / "bound.md").read_text(encoding="utf-8")
-    value = "<!-- value: bound-noma-order -->1, 3, 2, 5, 4<!-- end value -->"
-    assert page.count(value) == 1
-    stale = page.replace(value, value.replace("1, 3", "3, 1"))
+@pytest.mark.parametrize(
+    ("page_name", "name", "value", "stale_value"),
+    [
+        # a claim of docs/data/claims.csv
+        ("bound.md", "bound-noma-order", "1, 3, 2, 5, 4", "3, 1, 2, 5, 4"),
+        # a value of `make_results.DERIVED`, read from its data file
+        ("drl.md", "polished-noma-seed2-cost", "14.94", "14.95"),
+    ],
+)
+def test_a_stale_inline_value_is_found_and_rewritten(page_name, name, value, stale_value):
+    page = (ROOT / "docs" / page_name).read_text(encoding="utf-8")
+    marked = f"<!-- value: {name} -->{value}<!-- end value -->"
+    assert page.count(marked) == 1
+    stale = page.replace(marked, marked.replace(value, stale_value))
     rewritten, found, names = make_results.rewrite_values(stale)
-    assert "bound-noma-order" in found and names == ["bound-noma-order"]
-    assert rewritten == page  # only the value changes, and back to what claims.csv says
+    assert name in found and names == [name]
+    assert rewritten == page  # only the value changes, and back to what its data says
     assert make_results.rewrite_values(page)[2] == []
 
 
@@ -202,17 +211,6 @@ def test_the_generalise_table_reads_the_study_csv():
     rows = make_results.read_rows(make_results.GENERALISE)
     shown = [row for row in rows if row["method"] != "sca"]
     assert len(block(page, "generalise").strip().splitlines()) == 2 + 2 + len(shown)
-
-
-def test_a_stale_derived_value_is_rewritten_from_its_data_file():
-    """An inline value of `make_results.DERIVED` is read from its data file, as a claim is."""
-    page = (ROOT / "docs" / "drl.md").read_text(encoding="utf-8")
-    value = "<!-- value: polished-noma-seed2-cost -->14.94<!-- end value -->"
-    assert page.count(value) == 1
-    stale = page.replace(value, value.replace("14.94", "14.95"))
-    rewritten, found, names = make_results.rewrite_values(stale)
-    assert "polished-noma-seed2-cost" in found and names == ["polished-noma-seed2-cost"]
-    assert rewritten == page
 
 
 def test_every_derived_value_is_named_once_and_shown():
