@@ -70,14 +70,34 @@ def rng() -> np.random.Generator:
 
 
 @pytest.fixture
-def run():
-    """The command line in this process: ``run("evaluate", plan)`` -> click's Result."""
+def run(request):
+    """The command line in this process: ``run("evaluate", plan)`` -> click's Result. An
+    exception propagates, unless the test module sets ``CLI_CATCHES_EXCEPTIONS = True`` (its
+    tests then read how a refusal ended, ``result.exception``)."""
     runner = CliRunner()
+    catch = getattr(request.module, "CLI_CATCHES_EXCEPTIONS", False)
 
     def invoke(*args):
-        return runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
+        return runner.invoke(main, [str(a) for a in args], catch_exceptions=catch)
 
     return invoke
+
+
+@pytest.fixture(scope="session")
+def tree_bytes():
+    """``tree_bytes(root)``: every file under `root` (its path relative to `root`) with its
+    bytes; a test compares two of them to see that a command changed nothing."""
+    return _tree_bytes
+
+
+def _tree_bytes(root) -> dict[str, bytes]:
+    found = {}
+    for folder, _, names in os.walk(root):
+        for name in names:
+            path = os.path.join(folder, name)
+            with open(path, "rb") as handle:
+                found[os.path.relpath(path, root)] = handle.read()
+    return found
 
 
 @pytest.fixture

@@ -90,16 +90,6 @@ def _output(kind: str, root) -> str:
     }[kind]
 
 
-def _snapshot(root) -> dict:
-    found = {}
-    for folder, _, names in os.walk(root):
-        for name in names:
-            path = os.path.join(folder, name)
-            with open(path, "rb") as handle:
-                found[os.path.relpath(path, root)] = handle.read()
-    return found
-
-
 @settings(
     max_examples=60,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
@@ -111,12 +101,12 @@ def _snapshot(root) -> dict:
     command=st.sampled_from(["evaluate", "evaluate-json", "baseline", "show"]),
 )
 def test_the_cli_answers_every_input_with_an_exit_code_not_a_traceback(
-    tmp_path_factory, scenario, plan, output, command
+    tmp_path_factory, tree_bytes, scenario, plan, output, command
 ):
     root = tmp_path_factory.mktemp("fuzz")
     (root / "scenario.toml").write_bytes(scenario)
     (root / "plan.csv").write_bytes(plan)
-    before = _snapshot(root)
+    before = tree_bytes(root)
     out = _output(output, root)
     arguments = {
         "evaluate": [
@@ -144,7 +134,7 @@ def test_the_cli_answers_every_input_with_an_exit_code_not_a_traceback(
         repr(result.exception),
     )
     assert "Traceback" not in result.output
-    after = _snapshot(root)
+    after = tree_bytes(root)
     # Every file but the command's own output is as it was (the inputs above all), and nothing
     # is left but what was there and, on success, that output.
     written = os.path.relpath(out, root) if command in ("evaluate", "baseline") and out else None

@@ -10,7 +10,6 @@ so no corrupted result is ever counted.
 """
 
 import dataclasses
-import os
 import shutil
 
 import pandas as pd
@@ -43,16 +42,6 @@ def invoke(*args):
     )
     assert "Traceback" not in result.output, (args, result.output)
     return result
-
-
-def snapshot(root) -> dict:
-    found = {}
-    for folder, _, names in os.walk(root):
-        for name in names:
-            path = os.path.join(folder, name)
-            with open(path, "rb") as handle:
-                found[os.path.relpath(path, root)] = handle.read()
-    return found
 
 
 @st.composite
@@ -117,13 +106,15 @@ READ_VERBS = {
 
 @FUZZ
 @given(data=st.data(), verb=st.sampled_from([*READ_VERBS, "compare"]))
-def test_the_study_verbs_answer_every_damaged_study(study, tmp_path_factory, data, verb):
+def test_the_study_verbs_answer_every_damaged_study(
+    study, tmp_path_factory, tree_bytes, data, verb
+):
     root = tmp_path_factory.mktemp("fuzz") / "compare"
     shutil.copytree(study, root)
     target = data.draw(st.sampled_from(study_files(study)), label="file")
     path = root / target
     path.write_bytes(data.draw(damage(path.read_bytes()), label="damage"))
-    before = snapshot(root)
+    before = tree_bytes(root)
     if verb == "compare":
         result = invoke(
             "study", "compare", "--preset", "quick", "--methods", STUDY_METHODS,
@@ -135,7 +126,7 @@ def test_the_study_verbs_answer_every_damaged_study(study, tmp_path_factory, dat
         return
     arguments, outputs = READ_VERBS[verb]
     result = invoke(*arguments, "--study", root)
-    after = snapshot(root)
+    after = tree_bytes(root)
     changed = {name for name in set(before) | set(after) if before.get(name) != after.get(name)}
     if result.exit_code == 0:
         assert changed <= outputs, (changed, result.output)
@@ -143,7 +134,7 @@ def test_the_study_verbs_answer_every_damaged_study(study, tmp_path_factory, dat
         assert changed == set(), (changed, result.output)
 
 
-def test_a_damaged_runs_csv_is_never_counted(study, tmp_path):
+def test_a_damaged_runs_csv_is_never_counted(study, tmp_path, tree_bytes):
     """The issue's cases by hand: a feasible flag reading `maybe`, a row cut short, an inf
     cost: each is refused naming runs.csv, not tabulated."""
     original = (study / "runs.csv").read_text()
@@ -164,11 +155,11 @@ def test_a_damaged_runs_csv_is_never_counted(study, tmp_path):
         root = tmp_path / name
         shutil.copytree(study, root)
         (root / "runs.csv").write_text("\n".join([header, ",".join(row), *rest]) + "\n")
-        before = snapshot(root)
+        before = tree_bytes(root)
         result = invoke("study", "tables", "--reps", "100", "--study", root)
         assert result.exit_code != 0, (name, result.output)
         assert "runs.csv" in result.output, (name, result.output)
-        assert snapshot(root) == before
+        assert tree_bytes(root) == before
 
 
 # --- a training run -----------------------------------------------------------------------------
@@ -198,21 +189,21 @@ RUN_FILES = ["checkpoint.pt", "policy.pt", "config.json", "scenario.toml", "log.
     verb=st.sampled_from(["rollout", "resume", "train-again", "study-there"]),
 )
 def test_the_training_commands_answer_every_damaged_run(
-    trained, tmp_path_factory, data, target, verb
+    trained, tmp_path_factory, tree_bytes, data, target, verb
 ):
     base = tmp_path_factory.mktemp("fuzz")
     root = base / "run"
     shutil.copytree(trained, root)
     path = root / target
     path.write_bytes(data.draw(damage(path.read_bytes()), label="damage"))
-    before = snapshot(root)
+    before = tree_bytes(root)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         if verb == "rollout":
             plan = base / "plan.csv"
             result = invoke("rollout", root, "-o", plan)
-            assert snapshot(root) == before
+            assert tree_bytes(root) == before
             assert plan.exists() == (result.exit_code == 0), result.output
             return
         if verb == "resume":
@@ -227,14 +218,14 @@ def test_the_training_commands_answer_every_damaged_run(
     finally:
         torch.set_num_threads(threads)
     if result.exit_code != 0:
-        assert snapshot(root) == before, result.output
+        assert tree_bytes(root) == before, result.output
 
 
-def test_a_resumed_run_refuses_an_edited_settings_file(trained, tmp_path):
+def test_a_resumed_run_refuses_an_edited_settings_file(trained, tmp_path, tree_bytes):
     root = tmp_path / "run"
     shutil.copytree(trained, root)
     (root / "config.json").write_text("{not json")
-    before = snapshot(root)
+    before = tree_bytes(root)
     result = invoke("train", "--resume", "--out", root, "--episodes", "2", "--threads", "1")
     assert result.exit_code != 0 and "config.json" in result.output, result.output
-    assert snapshot(root) == before
+    assert tree_bytes(root) == before

@@ -8,24 +8,15 @@ repr, huge input files parsed before they are refused, ``-o newdir/sub/`` writin
 import errno
 
 import pytest
-from click.testing import CliRunner
 
 import model.plan
 import solvers.sca.records
 from model.atomic import atomic_paths
 from model.scenario import Scenario
 from model.scenario_file import MAX_SCENARIO_FILE_BYTES, save_scenario
-from uavmec.cli import main
 
-
-@pytest.fixture
-def run():
-    runner = CliRunner()
-
-    def invoke(*args):
-        return runner.invoke(main, [str(a) for a in args])
-
-    return invoke
+# The `run` fixture (conftest.py) catches exceptions here: the tests read how a refusal ended.
+CLI_CATCHES_EXCEPTIONS = True
 
 
 def refused(result, *words):

@@ -16,7 +16,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from click.testing import CliRunner
 
 import model.evaluate
 from drl import CHECKPOINT_FILE, LOG_FILE, DDPGConfig, train
@@ -27,19 +26,12 @@ from model.scenario import ScenarioError
 from model.scenario_file import load_scenario
 from solvers.baselines import NoFeasiblePlanError, fly_and_serve_plan, local_plan
 from solvers.sca.settings import DEFAULT_SOLVER_ATTEMPTS
-from uavmec.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture
-def run():
-    runner = CliRunner()
-
-    def invoke(*args):
-        return runner.invoke(main, [str(a) for a in args])
-
-    return invoke
+# The `run` fixture (conftest.py) catches exceptions here: the tests read how a refusal ended.
+CLI_CATCHES_EXCEPTIONS = True
 
 
 def _no_traceback(result, code=1):

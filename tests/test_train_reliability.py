@@ -15,27 +15,20 @@ from pathlib import Path
 
 import pytest
 import torch
-from click.testing import CliRunner
 
 import drl.runs
 from drl import CHECKPOINT_FILE, LOG_FILE, POLICY_FILE, DDPGConfig, load_agent, train
 from drl.runs import LOCK_FILE, RunInUseError, check_shipped, file_sha256, run_lock
 from model.atomic import atomic_path, atomic_write_text, remove_stale_temporaries
 from model.scenario_file import save_scenario
-from uavmec.cli import _new_run_dir, main
+from uavmec.cli import _new_run_dir
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 REPOSITORY = Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture
-def run():
-    runner = CliRunner()
-
-    def invoke(*args):
-        return runner.invoke(main, [str(arg) for arg in args])
-
-    return invoke
+# The `run` fixture (conftest.py) catches exceptions here: the tests read how a refusal ended.
+CLI_CATCHES_EXCEPTIONS = True
 
 
 def _refused(result, *phrases, code=1):
